@@ -1,0 +1,1 @@
+"""Benchmarks: episode runner, metrics, the Table I reproduction and its CLI (hipbi-bench)."""

@@ -1,0 +1,34 @@
+"""Avoidance of spheres (3-D) or circles (2-D) moving at constant velocity.
+
+Clearance ``s = |p - c| - r - rho``; normal ``n = (p - c) / |p - c|``; relative velocity
+``w = pdot - v``; curvature ``(|w|^2 - (n.w)^2) / |p - c|`` (the rotation of ``n``).
+See :mod:`hipbi_ros.core.experts.distance` for the Gaussian.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hipbi_ros.core.experts.distance import Clearance, DistanceExpert
+from hipbi_ros.core.types import Context
+
+
+@dataclass
+class SphereAvoidance(DistanceExpert):
+    """Keep robot points away from ``ctx.spheres``."""
+
+    name: str = "spheres"
+
+    def clearance(self, p, pv, radii, ctx: Context) -> Clearance:
+        sph = ctx.spheres
+        diff = p[:, :, None, :] - sph.centers[None, None]  # (K, P, M, d)
+        dist = np.linalg.norm(diff, axis=-1)
+        safe = np.maximum(dist, 1e-9)
+        n = diff / safe[..., None]
+        w = pv[:, :, None, :] - sph.velocities[None, None]
+        nw = np.sum(n * w, axis=-1)
+        curv = (np.sum(w * w, axis=-1) - nw * nw) / safe
+        s = dist - sph.radii[None, None] - radii[None, :, None]
+        return Clearance(s, n, w, curv)

@@ -1,0 +1,165 @@
+"""HiPBI's high level: iCEM over the temperatures ``beta ~ Dir(alpha)`` (paper, Sec. IV).
+
+Each sample ``beta`` (or a piecewise-constant schedule of S weight vectors; S = 1 is the
+paper's variant, weights constant over the look-ahead) is rolled out over the horizon with the
+blended reactive policy and the obstacles' constant-velocity prediction, scored by the task
+cost (``lambda_pi = 0`` as in the paper), and the Dirichlet is refit to the ``elites`` best with
+Minka's method. The planner returns the temperatures to hand to the low-level controller: the
+best sample (``execute="best"``, as iCEM executes its best sequence) or the refit mean.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import NamedTuple, Optional
+
+import numpy as np
+
+from hipbi_ros.core.blending import blend
+from hipbi_ros.core.exceptions import ConfigError, check_choice, check_finite, check_range
+from hipbi_ros.core.planners.distributions import DirichletSchedule
+from hipbi_ros.core.planners.icem import ICEM, ICEMConfig
+from hipbi_ros.core.policy import BlendedPolicy
+from hipbi_ros.core.rollout import TaskCost, simulate
+from hipbi_ros.core.types import Context
+
+
+@dataclass(frozen=True)
+class HiPBIConfig:
+    """HiPBI planner configuration.
+
+    Attributes:
+        horizon: look-ahead steps (paper: 25 / 50 / 75).
+        dt: look-ahead step [s, or world steps in the planar worlds].
+        substeps: integration steps per look-ahead step.
+        segments: weight vectors over the horizon (1 = paper).
+        icem: iCEM hyper-parameters.
+        alpha0: initial concentration (E,); None = ``alpha_scale * ones(E)`` (uniform prior).
+        alpha_scale: see alpha0.
+        s_min, s_max: Dirichlet precision floor and cap.
+        warm_precision: precision cap when warm-starting the next cycle.
+        execute: "best" (best sample) or "mean" (Dirichlet mean) goes to the controller.
+        seed: random seed.
+        replan_every: control ticks between planning cycles when an episode runner drives
+            the planner (the controller reacts at every tick in between).
+    """
+
+    horizon: int = 25
+    dt: float = 1.0
+    substeps: int = 1
+    segments: int = 1
+    icem: ICEMConfig = field(default_factory=ICEMConfig)
+    alpha0: Optional[tuple] = None
+    alpha_scale: float = 1.0
+    s_min: float = 2.0
+    s_max: float = 500.0
+    warm_precision: float = 50.0
+    execute: str = "best"
+    seed: int = 0
+    replan_every: int = 1
+
+    def __post_init__(self):
+        check_range("horizon", self.horizon, 1)
+        check_range("dt", self.dt, 0.0, low_open=True)
+        check_range("substeps", self.substeps, 1)
+        check_range("segments", self.segments, 1, self.horizon)
+        check_range("alpha_scale", self.alpha_scale, 0.0, low_open=True)
+        check_choice("execute", self.execute, ("best", "mean"))
+        check_range("replan_every", self.replan_every, 1)
+
+
+class HiPBIPlan(NamedTuple):
+    """A planning cycle's outcome.
+
+    Attributes:
+        beta: temperatures for the controller now, (E,) (first segment of the schedule).
+        schedule: (S, E) temperatures over the horizon.
+        alpha: (S, E) refit Dirichlet concentration.
+        cost: best cost found.
+        iteration_costs: best cost per iCEM iteration.
+        evaluated: rollouts scored.
+    """
+
+    beta: np.ndarray
+    schedule: np.ndarray
+    alpha: np.ndarray
+    cost: float
+    iteration_costs: np.ndarray
+    evaluated: int
+
+
+class HiPBIPlanner:
+    """Plan temperatures for a :class:`BlendedPolicy` (see module docstring)."""
+
+    def __init__(self, policy: BlendedPolicy, cost: TaskCost, config: HiPBIConfig):
+        self.policy = policy
+        self.cost = cost
+        self.config = config
+        E = policy.num_experts
+        alpha0 = (
+            np.full(E, config.alpha_scale)
+            if config.alpha0 is None
+            else np.asarray(config.alpha0, dtype=float)
+        )
+        if alpha0.shape != (E,):
+            raise ConfigError(f"alpha0: expected {E} values (one per expert), got {alpha0.shape}")
+        self.dist = DirichletSchedule(
+            alpha0, config.segments, config.s_min, config.s_max, config.warm_precision
+        )
+        self._state = None
+        self.icem = ICEM(self.dist, self._evaluate, config.icem, np.random.default_rng(config.seed))
+
+    @property
+    def names(self) -> list:
+        return self.policy.names
+
+    def reset(self, seed: Optional[int] = None):
+        """Back to the prior; reseed if ``seed`` is given."""
+        self.icem.reset()
+        if seed is not None:
+            self.icem.rng = np.random.default_rng(seed)
+
+    def work_per_cycle(self) -> int:
+        """Sample x look-ahead-step evaluations of one planning cycle (upper bound)."""
+        return self.config.icem.sample_count() * self.config.horizon * self.config.substeps
+
+    def _evaluate(self, samples: np.ndarray) -> np.ndarray:
+        cfg = self.config
+        q, qd, ctx = self._state
+        N = samples.shape[0]
+        S, H = cfg.segments, cfg.horizon
+        want_logdet = self.cost.lambda_pi != 0
+        model, experts, ridge = self.policy.model, self.policy.experts, self.policy.ridge
+
+        def action(k, qk, qdk, ctx_k):
+            beta = samples[:, k * S // H]
+            pb = self.policy.pullbacks(qk, qdk, ctx_k)
+            a = blend(pb, beta, ridge)
+            ld = None
+            if want_logdet:
+                A = np.einsum("ke,kenm->knm", beta, pb.A) + 1e-9 * np.eye(model.dof)
+                ld = np.linalg.slogdet(A)[1]
+            return a, ld
+
+        del experts
+        traj = simulate(
+            model, np.repeat(q, N, 0), np.repeat(qd, N, 0), ctx, action, H, cfg.dt, cfg.substeps
+        )
+        return self.cost(traj)
+
+    def command(self, q, qd, ctx: Context) -> HiPBIPlan:
+        """Plan from the state (q, qd) (n,) or (1, n) in world ``ctx``."""
+        q, qd = self.policy.model.check_state(q, qd)
+        check_finite("q", q)
+        check_finite("qd", qd)
+        self._state = (q[:1], qd[:1], ctx)
+        res = self.icem.optimize()
+        schedule = res.best if self.config.execute == "best" else self.dist.mean_sample()
+        return HiPBIPlan(
+            beta=schedule[0].copy(),
+            schedule=schedule.copy(),
+            alpha=self.dist.alpha.copy(),
+            cost=res.best_cost,
+            iteration_costs=res.costs,
+            evaluated=res.evaluated,
+        )
