@@ -13,22 +13,22 @@
       max_steps: 500
     model:
       a_max: 6.0            # [px/step^2]
-      v_max: 20.0           # [px/step]
+      v_max: 10.0           # [px/step]
       radius: 5.0           # particle radius [px]
     experts:
       names: [goal, boxes, damping, curl_ccw, curl_cw]
-      goal: {type: goal, gain: 2.0, damping: 0.45, softness: 0.025, w_far: 1.0, w_near: 5.0, sigma: 40.0}
-      boxes: {type: boxes, weight: 50.0, r_w: 60.0, gain: 4.0, length: 15.0, damping: 2.0, sigma_v: 2.0}
+      goal: {type: goal, gain: 3.0, damping: 0.35, softness: 0.025, w_far: 1.0, w_near: 5.0, sigma: 40.0}
+      boxes: {type: boxes, weight: 200.0, r_w: 60.0, gain: 4.0, length: 15.0, damping: 2.0, sigma_v: 2.0}
       damping: {type: damping, gain: 0.05, weight: 0.1}
-      curl_ccw: {type: curl, sign: 1.0, gain: 2.0, softness: 0.025, weight: 1.0}
-      curl_cw: {type: curl, sign: -1.0, gain: 2.0, softness: 0.025, weight: 1.0}
+      curl_ccw: {type: curl, sign: 1.0, gain: 3.0, softness: 0.025, weight: 1.0}
+      curl_cw: {type: curl, sign: -1.0, gain: 3.0, softness: 0.025, weight: 1.0}
     rmpflow:
       weights: [1.0, 1.0, 1.0, 1.0, 1.0]
     cost:
       goal_weight: 0.01       # per px of mean goal distance
       terminal_weight: 0.01   # per px of final goal distance
-      collision_weight: 10.0  # per fraction of the horizon in collision
-      margin: 0.0
+      collision_weight: 1000.0  # per fraction of the horizon in collision
+      margin: 2.0             # clearance counted as collision in the cost [px]
       lambda_pi: 0.0          # paper: 0
     hipbi:
       horizon: 75
@@ -36,9 +36,11 @@
       segments: 1
       alpha_scale: 1.0
       s_min: 2.0
-      s_max: 500.0
-      warm_precision: 50.0
+      s_max: 200.0
+      warm_precision: 8.0     # precision cap at each warm start: keeps re-exploring
+      prior_mix: 0.5          # share of the uniform prior mixed into each warm start
       execute: best
+      beta_floor: 0.05        # least temperature of any expert (never switched off)
       replan_every: 5         # world steps between plans (controller runs every step)
       icem: {population: 64, elites: 8, iterations: 3, population_decay: 1.25, keep_elites: 0.3, momentum: 0.1}
     icem_mpc:

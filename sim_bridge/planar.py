@@ -70,10 +70,10 @@ class MazeWorldConfig:
     """
 
     size: float = 1000.0
-    obstacles: int = 12
+    obstacles: int = 20
     radius: tuple = (25.0, 45.0)
     moving_fraction: float = 0.5
-    speed: tuple = (0.5, 2.0)
+    speed: tuple = (1.0, 3.0)
     min_separation: float = 600.0
     clearance: float = 80.0
     goal_tolerance: float = 15.0
@@ -117,16 +117,35 @@ class PlanarWorld:
         return float(min_clearance(kin.points[0], kin.radii, self.context()))
 
     def step(self, a) -> None:
-        """Apply acceleration ``a`` (2,) [px/step^2] for one step; move the obstacles."""
-        self.q, self.qd, _ = self.model.integrate(self.q, self.qd, np.reshape(a, (1, 2)), self.dt)
+        """Apply acceleration ``a`` (2,) [px/step^2] for one step; move the obstacles.
+
+        The collision test is swept: the particle and the obstacles are checked at sub-step
+        points no further apart than half the particle radius (at least 1 px), so a fast
+        particle cannot tunnel through a thin wall between two ticks unnoticed.
+        """
+        a = np.reshape(np.asarray(a, dtype=float), (1, 2))
+        q0, ctx0 = self.q[0].copy(), self.context()
+        self.q, self.qd, _ = self.model.integrate(self.q, self.qd, a, self.dt)
         self._move_obstacles()
         self.t += 1
         self.path.append(self.q[0].copy())
-        if self.clearance() < 0:
+        if self._swept_clearance(q0, ctx0) < 0:
             self.collided = True
             self.collisions += 1
         if self.goal_distance() < self.goal_tolerance:
             self.reached = True
+
+    def _swept_clearance(self, q0: np.ndarray, ctx0) -> float:
+        step = float(np.linalg.norm(self.q[0] - q0))
+        n = max(1, int(np.ceil(step / max(0.5 * self.model.radius, 1.0))))
+        s = np.linspace(1.0 / n, 1.0, n)
+        pts = q0 + s[:, None] * (self.q[0] - q0)  # (n, 2)
+        radii = np.array([self.model.radius])
+        worst = np.inf
+        for si, p in zip(s, pts):
+            # Obstacles move at constant velocity within a tick.
+            worst = min(worst, float(min_clearance(p[None], radii, ctx0.predict(si))))
+        return worst
 
 
 class BoxWorld(PlanarWorld):

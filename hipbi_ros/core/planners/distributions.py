@@ -24,14 +24,22 @@ class DirichletSchedule:
         s_min: precision floor (never collapse); s_max: precision cap.
         warm_precision: cap on the precision when warm-starting the next cycle, so that the
             planner keeps exploring around the previous solution.
+        prior_mix: share of the prior ``alpha0`` mixed into the warm start,
+            ``alpha <- (1 - prior_mix) alpha_capped + prior_mix alpha0``. The Dirichlet analogue
+            of iCEM resetting its spread each step: a mean that converged to a corner of the
+            simplex (concentrations ~0.01) would otherwise never sample the other experts again.
     """
 
-    def __init__(self, alpha0, segments=1, s_min=2.0, s_max=500.0, warm_precision=50.0):
+    def __init__(
+        self, alpha0, segments=1, s_min=2.0, s_max=500.0, warm_precision=50.0, prior_mix=0.0
+    ):
         self.alpha0 = dirichlet.check_concentration(alpha0, "alpha0")
         check_range("segments", segments, 1)
         check_range("s_min", s_min, 0.0, low_open=True)
         check_range("s_max", s_max, s_min)
         check_range("warm_precision", warm_precision, s_min)
+        check_range("prior_mix", prior_mix, 0.0, 1.0)
+        self.prior_mix = float(prior_mix)
         self.S = int(segments)
         self.s_min, self.s_max, self.warm_precision = s_min, s_max, warm_precision
         self.reset()
@@ -61,7 +69,8 @@ class DirichletSchedule:
         if self.S > 1:
             self.alpha = np.concatenate([self.alpha[1:], self.alpha[-1:]], axis=0)
         s = self.alpha.sum(axis=1, keepdims=True)
-        self.alpha = self.alpha / s * np.clip(s, self.s_min, self.warm_precision)
+        capped = self.alpha / s * np.clip(s, self.s_min, self.warm_precision)
+        self.alpha = (1.0 - self.prior_mix) * capped + self.prior_mix * self.alpha0
 
 
 def colored_noise(exponent: float, shape: tuple, rng) -> np.ndarray:

@@ -38,10 +38,16 @@ class HiPBIConfig:
         alpha_scale: see alpha0.
         s_min, s_max: Dirichlet precision floor and cap.
         warm_precision: precision cap when warm-starting the next cycle.
+        prior_mix: share of the prior mixed into each warm start (see DirichletSchedule).
         execute: "best" (best sample) or "mean" (Dirichlet mean) goes to the controller.
         seed: random seed.
         replan_every: control ticks between planning cycles when an episode runner drives
             the planner (the controller reacts at every tick in between).
+        beta_floor: least temperature of every expert. Samples are used as
+            ``beta_floor + (1 - E beta_floor) beta``: still on the simplex, and no expert is
+            ever switched off. The paper relies on ``beta > 0`` for that; in floating point
+            Dirichlet draws reach 1e-12, and a planner whose constant-velocity prediction
+            misses an obstacle's reversal would otherwise turn its avoidance off.
     """
 
     horizon: int = 25
@@ -54,9 +60,11 @@ class HiPBIConfig:
     s_min: float = 2.0
     s_max: float = 500.0
     warm_precision: float = 50.0
+    prior_mix: float = 0.0
     execute: str = "best"
     seed: int = 0
     replan_every: int = 1
+    beta_floor: float = 0.0
 
     def __post_init__(self):
         check_range("horizon", self.horizon, 1)
@@ -66,14 +74,16 @@ class HiPBIConfig:
         check_range("alpha_scale", self.alpha_scale, 0.0, low_open=True)
         check_choice("execute", self.execute, ("best", "mean"))
         check_range("replan_every", self.replan_every, 1)
+        check_range("beta_floor", self.beta_floor, 0.0, 0.5)
 
 
 class HiPBIPlan(NamedTuple):
     """A planning cycle's outcome.
 
     Attributes:
-        beta: temperatures for the controller now, (E,) (first segment of the schedule).
-        schedule: (S, E) temperatures over the horizon.
+        beta: temperatures for the controller now, (E,) (first segment of the schedule,
+            with the floor applied).
+        schedule: (S, E) temperatures over the horizon (floor applied).
         alpha: (S, E) refit Dirichlet concentration.
         cost: best cost found.
         iteration_costs: best cost per iCEM iteration.
@@ -104,10 +114,20 @@ class HiPBIPlanner:
         if alpha0.shape != (E,):
             raise ConfigError(f"alpha0: expected {E} values (one per expert), got {alpha0.shape}")
         self.dist = DirichletSchedule(
-            alpha0, config.segments, config.s_min, config.s_max, config.warm_precision
+            alpha0, config.segments, config.s_min, config.s_max, config.warm_precision,
+            config.prior_mix,
         )
+        if config.beta_floor * E >= 1.0:
+            raise ConfigError(
+                f"beta_floor: expected < 1/E = {1.0 / E:.3g} for {E} experts, got {config.beta_floor}"
+            )
         self._state = None
         self.icem = ICEM(self.dist, self._evaluate, config.icem, np.random.default_rng(config.seed))
+
+    def effective(self, beta: np.ndarray) -> np.ndarray:
+        """Temperatures as used by the controller: ``floor + (1 - E floor) beta`` (..., E)."""
+        f = self.config.beta_floor
+        return f + (1.0 - beta.shape[-1] * f) * beta
 
     @property
     def names(self) -> list:
@@ -131,8 +151,10 @@ class HiPBIPlanner:
         want_logdet = self.cost.lambda_pi != 0
         model, experts, ridge = self.policy.model, self.policy.experts, self.policy.ridge
 
+        eff = self.effective(samples)
+
         def action(k, qk, qdk, ctx_k):
-            beta = samples[:, k * S // H]
+            beta = eff[:, k * S // H]
             pb = self.policy.pullbacks(qk, qdk, ctx_k)
             a = blend(pb, beta, ridge)
             ld = None
@@ -155,6 +177,7 @@ class HiPBIPlanner:
         self._state = (q[:1], qd[:1], ctx)
         res = self.icem.optimize()
         schedule = res.best if self.config.execute == "best" else self.dist.mean_sample()
+        schedule = self.effective(schedule)
         return HiPBIPlan(
             beta=schedule[0].copy(),
             schedule=schedule.copy(),

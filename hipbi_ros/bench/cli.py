@@ -1,0 +1,301 @@
+"""``hipbi-bench``: reproduce the paper's Table I, the box-speed ablation and the Panda study.
+
+Every cell (env, method, look-ahead, mode[, speed][, obstacles]) runs ``--episodes`` seeded
+episodes; episode ``i`` uses seed ``--seed + i`` for the world and the planner, so all methods
+see the same worlds. Episodes are spread over ``--jobs`` processes. Outputs in ``--out``:
+``results.json`` / ``results.csv`` (one row per cell, rates in percent), ``table1.md`` (our
+numbers beside the paper's), ``ablation_speed.png`` when several ``--speed`` values are given,
+``episodes_<env>.png`` (paths of each method on the first seed) and, for the Panda,
+``panda_success.png`` and frame strips.
+
+Example (one cell): ``hipbi-bench --env box --method hipbi --lookahead 75 --mode async
+--episodes 20 --out runs/box_hipbi``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, asdict
+from multiprocessing import get_context
+from typing import Optional
+
+import numpy as np
+
+from hipbi_ros.core.exceptions import HipbiError, UnknownNameError
+from hipbi_ros.bench.episode import METHODS, MODES
+
+PLANAR_ENVS = ("box", "maze")
+PANDA_ENVS = ("panda_static", "panda_dynamic")
+ENVS = PLANAR_ENVS + PANDA_ENVS
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One row of the results: a method on an env with its settings."""
+
+    env: str
+    method: str
+    lookahead: int
+    mode: str
+    speed: Optional[float] = None
+    obstacles: Optional[int] = None
+
+
+def _list(value: str, cast, name: str, choices=None) -> list:
+    out = []
+    for tok in value.split(","):
+        tok = tok.strip()
+        if not tok:
+            continue
+        try:
+            v = cast(tok)
+        except ValueError:
+            raise UnknownNameError(f"--{name}: cannot read {tok!r} as {cast.__name__}") from None
+        if choices is not None and v not in choices:
+            raise UnknownNameError(
+                f"--{name}: unknown value {tok!r}; expected one of {', '.join(choices)}"
+            )
+        out.append(v)
+    if not out:
+        raise UnknownNameError(f"--{name}: expected at least one value")
+    return out
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="hipbi-bench", description=__doc__.split("\n\n")[0])
+    p.add_argument("--env", default="box,maze", help="box,maze,panda_static,panda_dynamic")
+    p.add_argument("--method", default="rmpflow,icem,hipbi", help="rmpflow,icem,hipbi")
+    p.add_argument("--lookahead", default="25,50,75", help="look-ahead steps (planners)")
+    p.add_argument("--mode", default="sync,async", help="sync,async (planners)")
+    p.add_argument("--episodes", type=int, default=100, help="episodes per cell")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
+    p.add_argument("--speed", default=None, help="box speed(s) [px/step]; several = ablation")
+    p.add_argument("--obstacles", default="0,1,2,3,4,5", help="Panda: sphere counts")
+    p.add_argument("--out", default="runs/bench", help="output folder")
+    p.add_argument("--jobs", type=int, default=max(1, os.cpu_count() or 1), help="processes")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG outputs")
+    return p
+
+
+def cells_from_args(a) -> list:
+    envs = _list(a.env, str, "env", ENVS)
+    methods = _list(a.method, str, "method", METHODS)
+    las = _list(a.lookahead, int, "lookahead")
+    modes = _list(a.mode, str, "mode", MODES)
+    for la in las:
+        if la < 1:
+            raise HipbiError(f"--lookahead: expected look-aheads >= 1, got {la}")
+    if a.episodes < 1:
+        raise HipbiError(f"--episodes: expected >= 1, got {a.episodes}")
+    if a.jobs < 1:
+        raise HipbiError(f"--jobs: expected >= 1, got {a.jobs}")
+    speeds = [None] if a.speed is None else _list(a.speed, float, "speed")
+    for v in speeds:
+        if v is not None and v < 0:
+            raise HipbiError(f"--speed: expected speeds >= 0, got {v}")
+    cells = []
+    for env in envs:
+        if env in PANDA_ENVS:
+            obst = _list(a.obstacles, int, "obstacles")
+            for m in methods:
+                if m == "icem":
+                    continue  # the paper runs no iCEM-MPC on the Panda (too slow, Sec. V)
+                for k in obst:
+                    if env == "panda_dynamic" and k < 1:
+                        continue
+                    cells.append(Cell(env, m, 25, "async" if m == "hipbi" else "-", None, k))
+            continue
+        for v in speeds if env == "box" else [None]:
+            for m in methods:
+                if m == "rmpflow":
+                    cells.append(Cell(env, m, 0, "-", v))
+                    continue
+                for mode in modes:
+                    for la in las:
+                        cells.append(Cell(env, m, la, mode, v))
+    return cells
+
+
+# ---------------------------------------------------------------- workers
+
+_CACHE: dict = {}
+
+
+def _planar(cell: Cell):
+    from hipbi_ros.scenario import build, build_world, scenario_params
+
+    key = (cell.env, cell.lookahead, cell.speed)
+    if key not in _CACHE:
+        over = {} if cell.speed is None else {"world.speed": float(cell.speed)}
+        params = scenario_params(cell.env, over)
+        _CACHE[key] = (build(params, lookahead=max(cell.lookahead, 1)), build_world(params))
+    return _CACHE[key]
+
+
+def run_task(task) -> tuple:
+    """Run one episode of a cell; returns (cell index, seed, metrics dict)."""
+    idx, cell, seed = task
+    t0 = time.perf_counter()
+    if cell.env in PANDA_ENVS:
+        from hipbi_ros.bench.panda import run_panda_episode
+
+        m = run_panda_episode(cell.method, cell.env.split("_")[1], cell.obstacles, seed)
+        m = {k: m[k] for k in ("success", "safe", "l2d", "ts")}
+    else:
+        from hipbi_ros.bench.episode import run_episode
+
+        scen, world = _planar(cell)
+        mode = "sync" if cell.method == "rmpflow" else cell.mode
+        r = run_episode(world, scen, cell.method, mode, seed)
+        m = {"success": r.success, "safe": r.safe, "l2d": r.l2d, "ts": r.ts, "latency": r.latency}
+    m["wall_s"] = time.perf_counter() - t0
+    return idx, seed, m
+
+
+def summarize(cell: Cell, metrics: list, seed0: int) -> dict:
+    suc = np.array([m["success"] for m in metrics], float)
+    safe = np.array([m["safe"] for m in metrics], float)
+    l2d = np.array([m["l2d"] for m in metrics], float)
+    ts = np.array([m["ts"] for m in metrics], float)
+    row = asdict(cell)
+    row.update(
+        episodes=len(metrics),
+        seed=seed0,
+        suc=100.0 * suc.mean(),
+        safe=100.0 * safe.mean(),
+        l2d_mean=float(l2d.mean()),
+        l2d_std=float(l2d.std()),
+        ts_mean=float(ts.mean()),
+        ts_std=float(ts.std()),
+        latency=int(metrics[0].get("latency", 0)),
+        wall_s=float(sum(m["wall_s"] for m in metrics)),
+    )
+    return row
+
+
+def run_cells(cells: list, episodes: int, seed: int, jobs: int, progress: bool = True) -> list:
+    tasks = [(i, c, seed + e) for i, c in enumerate(cells) for e in range(episodes)]
+    # Long episodes first so the two cores stay busy until the end.
+    tasks.sort(key=lambda t: (t[1].method != "hipbi", -t[1].lookahead))
+    results: dict = {i: [] for i in range(len(cells))}
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(tasks), desc="episodes", unit="ep", file=sys.stderr)
+    if jobs == 1:
+        it = map(run_task, tasks)
+        pool = None
+    else:
+        pool = get_context("fork").Pool(jobs)
+        it = pool.imap_unordered(run_task, tasks, chunksize=1)
+    try:
+        for idx, s, m in it:
+            results[idx].append((s, m))
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if pool is not None:
+            pool.close()
+            pool.join()
+        if bar is not None:
+            bar.close()
+    rows = []
+    for i, c in enumerate(cells):
+        ms = [m for _, m in sorted(results[i], key=lambda x: x[0])]
+        rows.append(summarize(c, ms, seed))
+    return rows
+
+
+# ---------------------------------------------------------------- outputs
+
+FIELDS = [
+    "env", "method", "lookahead", "mode", "speed", "obstacles", "episodes", "seed", "suc",
+    "safe", "l2d_mean", "l2d_std", "ts_mean", "ts_std", "latency", "wall_s",
+]
+
+
+def write_outputs(rows: list, out: str) -> None:
+    os.makedirs(out, exist_ok=True)
+    with open(os.path.join(out, "results.json"), "w") as f:
+        json.dump(rows, f, indent=1)
+    with open(os.path.join(out, "results.csv"), "w", newline="") as f:
+        w = csv.DictWriter(f, FIELDS, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    with open(os.path.join(out, "table1.md"), "w") as f:
+        f.write(table_markdown(rows))
+
+
+def _label(r) -> str:
+    if r["method"] == "rmpflow":
+        return "RMPflow"
+    name = "iCEM" if r["method"] == "icem" else "HiPBI"
+    return f"{name} (LA {r['lookahead']}, {'S' if r['mode'] == 'sync' else 'A'})"
+
+
+def table_markdown(rows: list) -> str:
+    from hipbi_ros.bench.paper import TABLE_I
+
+    lines = []
+    for env in PLANAR_ENVS:
+        sub = [r for r in rows if r["env"] == env and r.get("obstacles") is None]
+        if not sub:
+            continue
+        lines.append(f"\n### 2D {env} (ours vs paper)\n")
+        lines.append("| method | episodes | SUC % | SAFE % | L2D | TS | paper SUC | paper SAFE "
+                     "| paper L2D | paper TS |")
+        lines.append("|---|---|---|---|---|---|---|---|---|---|")
+        for r in sub:
+            key = (env, r["method"], r["lookahead"] if r["method"] != "rmpflow" else 0,
+                   r["mode"] if r["method"] != "rmpflow" else "-")
+            p = TABLE_I.get(key) if r.get("speed") is None else None
+            ps = ["-"] * 4 if p is None else [
+                f"{p[0]}", f"{p[1]}", f"{p[2]} ± {p[3]}", f"{p[4]} ± {p[5]}"]
+            sp = "" if r.get("speed") is None else f" @ {r['speed']:g} px/step"
+            lines.append(
+                f"| {_label(r)}{sp} | {r['episodes']} | {r['suc']:.0f} | {r['safe']:.0f} | "
+                f"{r['l2d_mean']:.1f} ± {r['l2d_std']:.1f} | {r['ts_mean']:.1f} ± "
+                f"{r['ts_std']:.1f} | " + " | ".join(ps) + " |"
+            )
+    pand = [r for r in rows if r.get("obstacles") is not None]
+    if pand:
+        lines.append("\n### Panda (success / safety vs number of spheres)\n")
+        lines.append("| env | method | spheres | episodes | SUC % | SAFE % | L2D [m] | TS |")
+        lines.append("|---|---|---|---|---|---|---|---|")
+        for r in pand:
+            lines.append(
+                f"| {r['env']} | {r['method']} | {r['obstacles']} | {r['episodes']} | "
+                f"{r['suc']:.0f} | {r['safe']:.0f} | {r['l2d_mean']:.3f} | {r['ts_mean']:.0f} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    a = parser().parse_args(argv)
+    try:
+        cells = cells_from_args(a)
+    except HipbiError as e:
+        print(f"hipbi-bench: error: {e}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    rows = run_cells(cells, a.episodes, a.seed, a.jobs, not a.no_progress)
+    write_outputs(rows, a.out)
+    if not a.no_plots:
+        from hipbi_ros.bench import plots
+
+        plots.make_all(rows, cells, a)
+    print(table_markdown(rows))
+    print(f"{len(cells)} cells x {a.episodes} episodes in {time.perf_counter() - t0:.1f} s; "
+          f"results in {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
