@@ -61,6 +61,11 @@ def blend(stacked: Pullback, beta, ridge: float = 1e-6) -> np.ndarray:
     """
     K, E, n, _ = stacked.A.shape
     beta = check_beta(beta, E, K)
+    return blend_unchecked(stacked, beta, ridge)
+
+
+def blend_unchecked(stacked: Pullback, beta: np.ndarray, ridge: float = 1e-6) -> np.ndarray:
+    """:func:`blend` for temperatures already validated as (K, E) (the planner's hot path)."""
     A = np.einsum("ke,kenm->knm", beta, stacked.A)
     b = np.einsum("ke,ken->kn", beta, stacked.b)
     return solve_spd(A, b, ridge)

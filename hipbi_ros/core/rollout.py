@@ -15,9 +15,50 @@ from typing import Callable, NamedTuple
 import numpy as np
 
 from hipbi_ros.core.exceptions import check_range
-from hipbi_ros.core.geometry import min_clearance
 from hipbi_ros.core.models.base import RobotModel
 from hipbi_ros.core.types import Context
+
+
+class Forecast(NamedTuple):
+    """The world over the look-ahead under the constant-velocity model, computed once per
+    planning cycle (it is the same for every iCEM iteration and every sample).
+
+    Attributes:
+        step_contexts: context at the start of each integration step, H * substeps entries.
+        end_contexts: context at the end of each look-ahead step, H entries.
+        goals: (H, d) goal at the end of each look-ahead step.
+        sphere_centers: (H, M, d); sphere_radii: (M,).
+        box_centers: (H, B, d); box_half: (B, d).
+        floor_height: floor height or None.
+    """
+
+    step_contexts: list
+    end_contexts: list
+    goals: np.ndarray
+    sphere_centers: np.ndarray
+    sphere_radii: np.ndarray
+    box_centers: np.ndarray
+    box_half: np.ndarray
+    floor_height: object
+
+
+def forecast(ctx: Context, horizon: int, dt: float, substeps: int = 1) -> Forecast:
+    """Predict the world for a rollout of ``horizon`` steps of ``dt`` (see :class:`Forecast`)."""
+    check_range("horizon", horizon, 1)
+    check_range("substeps", substeps, 1)
+    h = dt / substeps
+    steps = [ctx.predict(k * dt + j * h) for k in range(horizon) for j in range(substeps)]
+    ends = [ctx.predict((k + 1) * dt) for k in range(horizon)]
+    return Forecast(
+        steps,
+        ends,
+        np.stack([c.goal for c in ends]),
+        np.stack([c.spheres.centers for c in ends]),
+        ctx.spheres.radii,
+        np.stack([c.boxes.centers for c in ends]),
+        ctx.boxes.half_extents,
+        ctx.floor_height,
+    )
 
 
 class Trajectory(NamedTuple):
@@ -27,8 +68,9 @@ class Trajectory(NamedTuple):
         points: robot points at every look-ahead step, (K, H, P, d).
         q, qd: joint state at every look-ahead step, (K, H, n).
         radii: robot point radii, (P,).
-        contexts: the predicted world at each look-ahead step, H entries.
+        contexts: the predicted world at the end of each look-ahead step, H entries.
         logdet: ``log det A`` of the blended precision at each step, (K, H) (0 if not asked).
+        forecast: the forecast the rollout used.
     """
 
     points: np.ndarray
@@ -37,6 +79,7 @@ class Trajectory(NamedTuple):
     radii: np.ndarray
     contexts: list
     logdet: np.ndarray
+    forecast: Forecast
 
 
 def predicted_contexts(ctx: Context, horizon: int, dt: float) -> list:
@@ -53,6 +96,7 @@ def simulate(
     horizon: int,
     dt: float,
     substeps: int = 1,
+    fc: Forecast = None,
 ) -> Trajectory:
     """Roll a batch forward.
 
@@ -65,30 +109,59 @@ def simulate(
         horizon: number of look-ahead steps H (>= 1).
         dt: look-ahead step [s or world steps].
         substeps: integration steps per look-ahead step.
+        fc: precomputed :func:`forecast` of ``ctx`` (computed here when None).
     """
-    check_range("horizon", horizon, 1)
-    check_range("substeps", substeps, 1)
+    if fc is None:
+        fc = forecast(ctx, horizon, dt, substeps)
     K, n = q0.shape
     h = dt / substeps
-    q, qd = q0.copy(), qd0.copy()
+    q, qd = q0, qd0
     qs = np.empty((K, horizon, n))
     qds = np.empty((K, horizon, n))
     logdet = np.zeros((K, horizon))
-    ctxs = []
+    i = 0
     for k in range(horizon):
-        for j in range(substeps):
-            ctx_now = ctx.predict(k * dt + j * h)
-            a, ld = action_fn(k, q, qd, ctx_now)
+        for _ in range(substeps):
+            a, ld = action_fn(k, q, qd, fc.step_contexts[i])
+            i += 1
             if ld is not None:
                 logdet[:, k] += ld / substeps
             q, qd, _ = model.integrate(q, qd, a, h)
         qs[:, k] = q
         qds[:, k] = qd
-        ctxs.append(ctx.predict((k + 1) * dt))
     kin = model.kinematics(qs.reshape(K * horizon, n), qds.reshape(K * horizon, n))
     P, d = kin.points.shape[1:]
     points = kin.points.reshape(K, horizon, P, d)
-    return Trajectory(points, qs, qds, kin.radii, ctxs, logdet)
+    return Trajectory(points, qs, qds, kin.radii, fc.end_contexts, logdet, fc)
+
+
+def trajectory_clearance(points: np.ndarray, radii: np.ndarray, fc: Forecast) -> np.ndarray:
+    """Smallest clearance at each look-ahead step, vectorised over the horizon.
+
+    Args:
+        points: (K, H, P, d) robot points; radii: (P,).
+        fc: the forecast of the rollout.
+
+    Returns:
+        (K, H) clearance (+inf without obstacles), negative in collision.
+    """
+    K, H = points.shape[:2]
+    out = np.full((K, H), np.inf)
+    if fc.sphere_radii.shape[0]:
+        diff = points[:, :, :, None, :] - fc.sphere_centers[None, :, None]  # (K,H,P,M,d)
+        d = np.sqrt(np.einsum("khpmd,khpmd->khpm", diff, diff))
+        d = d - fc.sphere_radii - radii[:, None]
+        out = np.minimum(out, d.min(axis=(-1, -2)))
+    if fc.box_half.shape[0]:
+        rel = points[:, :, :, None, :] - fc.box_centers[None, :, None]  # (K,H,P,B,d)
+        u = np.abs(rel) - fc.box_half
+        outside = np.linalg.norm(np.maximum(u, 0.0), axis=-1)
+        sdf = outside + np.minimum(u.max(axis=-1), 0.0)
+        out = np.minimum(out, (sdf - radii[:, None]).min(axis=(-1, -2)))
+    if fc.floor_height is not None and points.shape[-1] == 3:
+        d = points[..., 2] - fc.floor_height - radii
+        out = np.minimum(out, d.min(axis=-1))
+    return out
 
 
 @dataclass(frozen=True)
@@ -113,13 +186,9 @@ class TaskCost:
 
     def __call__(self, traj: Trajectory) -> np.ndarray:
         """Cost of each rollout, (K,)."""
-        K, H = traj.points.shape[:2]
-        dist = np.empty((K, H))
-        clear = np.empty((K, H))
-        for k, c in enumerate(traj.contexts):
-            p = traj.points[:, k]
-            dist[:, k] = np.linalg.norm(p[:, self.point] - c.goal, axis=-1)
-            clear[:, k] = min_clearance(p, traj.radii, c)
+        fc = traj.forecast
+        dist = np.linalg.norm(traj.points[:, :, self.point] - fc.goals[None], axis=-1)  # (K, H)
+        clear = trajectory_clearance(traj.points, traj.radii, fc)
         cost = self.goal_weight * dist.mean(axis=1) + self.terminal_weight * dist[:, -1]
         cost = cost + self.collision_weight * np.mean(clear < self.margin, axis=1)
         if self.lambda_pi:

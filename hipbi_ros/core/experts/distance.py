@@ -82,9 +82,9 @@ class DistanceExpert(Expert):
         c = self.clearance(p, pv, radii, ctx)
         K, P, M = c.s.shape
         n = Jp.shape[-1]
-        Js = np.einsum("kpmd,kpdn->kpmn", c.normal, Jp).reshape(K, P * M, n)
-        sd = np.sum(c.normal * c.rel_vel, axis=-1).reshape(K, P * M)
-        jdq = (np.einsum("kpmd,kpd->kpm", c.normal, Jdqd) + c.curvature).reshape(K, P * M)
+        Js = np.matmul(c.normal, Jp).reshape(K, P * M, n)  # n^T J_p per (point, obstacle)
+        sd = np.einsum("kpmd,kpmd->kpm", c.normal, c.rel_vel).reshape(K, P * M)
+        jdq = (np.matmul(c.normal, Jdqd[..., None])[..., 0] + c.curvature).reshape(K, P * M)
         return TaskMap(c.s.reshape(K, P * M), sd, Js, jdq)
 
     def gaussian(self, tm: TaskMap, ctx: Context) -> TaskGaussian:

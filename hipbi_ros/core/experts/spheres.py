@@ -24,11 +24,11 @@ class SphereAvoidance(DistanceExpert):
     def clearance(self, p, pv, radii, ctx: Context) -> Clearance:
         sph = ctx.spheres
         diff = p[:, :, None, :] - sph.centers[None, None]  # (K, P, M, d)
-        dist = np.linalg.norm(diff, axis=-1)
+        dist = np.sqrt(np.einsum("kpmd,kpmd->kpm", diff, diff))
         safe = np.maximum(dist, 1e-9)
         n = diff / safe[..., None]
         w = pv[:, :, None, :] - sph.velocities[None, None]
-        nw = np.sum(n * w, axis=-1)
-        curv = (np.sum(w * w, axis=-1) - nw * nw) / safe
+        nw = np.einsum("kpmd,kpmd->kpm", n, w)
+        curv = (np.einsum("kpmd,kpmd->kpm", w, w) - nw * nw) / safe
         s = dist - sph.radii[None, None] - radii[None, :, None]
         return Clearance(s, n, w, curv)

@@ -15,12 +15,12 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
-from hipbi_ros.core.blending import blend
+from hipbi_ros.core.blending import blend_unchecked, check_beta
 from hipbi_ros.core.exceptions import ConfigError, check_choice, check_finite, check_range
 from hipbi_ros.core.planners.distributions import DirichletSchedule
 from hipbi_ros.core.planners.icem import ICEM, ICEMConfig
 from hipbi_ros.core.policy import BlendedPolicy
-from hipbi_ros.core.rollout import TaskCost, simulate
+from hipbi_ros.core.rollout import TaskCost, forecast, simulate
 from hipbi_ros.core.types import Context
 
 
@@ -145,27 +145,28 @@ class HiPBIPlanner:
 
     def _evaluate(self, samples: np.ndarray) -> np.ndarray:
         cfg = self.config
-        q, qd, ctx = self._state
+        q, qd, ctx, fc = self._state
         N = samples.shape[0]
         S, H = cfg.segments, cfg.horizon
         want_logdet = self.cost.lambda_pi != 0
-        model, experts, ridge = self.policy.model, self.policy.experts, self.policy.ridge
+        model, ridge = self.policy.model, self.policy.ridge
 
         eff = self.effective(samples)
+        check_beta(eff.reshape(-1, eff.shape[-1]), eff.shape[-1], N * S)
 
         def action(k, qk, qdk, ctx_k):
             beta = eff[:, k * S // H]
             pb = self.policy.pullbacks(qk, qdk, ctx_k)
-            a = blend(pb, beta, ridge)
+            a = model.clip_acceleration(blend_unchecked(pb, beta, ridge))
             ld = None
             if want_logdet:
                 A = np.einsum("ke,kenm->knm", beta, pb.A) + 1e-9 * np.eye(model.dof)
                 ld = np.linalg.slogdet(A)[1]
             return a, ld
 
-        del experts
         traj = simulate(
-            model, np.repeat(q, N, 0), np.repeat(qd, N, 0), ctx, action, H, cfg.dt, cfg.substeps
+            model, np.repeat(q, N, 0), np.repeat(qd, N, 0), ctx, action, H, cfg.dt, cfg.substeps,
+            fc,
         )
         return self.cost(traj)
 
@@ -174,7 +175,8 @@ class HiPBIPlanner:
         q, qd = self.policy.model.check_state(q, qd)
         check_finite("q", q)
         check_finite("qd", qd)
-        self._state = (q[:1], qd[:1], ctx)
+        cfg = self.config
+        self._state = (q[:1], qd[:1], ctx, forecast(ctx, cfg.horizon, cfg.dt, cfg.substeps))
         res = self.icem.optimize()
         schedule = res.best if self.config.execute == "best" else self.dist.mean_sample()
         schedule = self.effective(schedule)

@@ -17,7 +17,7 @@ from hipbi_ros.core.exceptions import check_finite, check_range
 from hipbi_ros.core.models.base import RobotModel
 from hipbi_ros.core.planners.distributions import ColoredGaussian
 from hipbi_ros.core.planners.icem import ICEM, ICEMConfig
-from hipbi_ros.core.rollout import TaskCost, simulate
+from hipbi_ros.core.rollout import TaskCost, forecast, simulate
 from hipbi_ros.core.types import Context
 
 
@@ -81,12 +81,12 @@ class ICEMMPCPlanner:
         return self.config.icem.sample_count() * self.config.horizon * self.config.substeps
 
     def _evaluate(self, samples):
-        q, qd, ctx = self._state
+        q, qd, ctx, fc = self._state
         N = samples.shape[0]
         cfg = self.config
         traj = simulate(
             self.model, np.repeat(q, N, 0), np.repeat(qd, N, 0), ctx,
-            lambda k, qk, qdk, c: (samples[:, k], None), cfg.horizon, cfg.dt, cfg.substeps,
+            lambda k, qk, qdk, c: (samples[:, k], None), cfg.horizon, cfg.dt, cfg.substeps, fc,
         )
         return self.cost(traj)
 
@@ -94,6 +94,7 @@ class ICEMMPCPlanner:
         q, qd = self.model.check_state(q, qd)
         check_finite("q", q)
         check_finite("qd", qd)
-        self._state = (q[:1], qd[:1], ctx)
+        cfg = self.config
+        self._state = (q[:1], qd[:1], ctx, forecast(ctx, cfg.horizon, cfg.dt, cfg.substeps))
         res = self.icem.optimize()
         return MPCPlan(res.best[0].copy(), res.best.copy(), res.best_cost, res.costs, res.evaluated)
