@@ -28,7 +28,7 @@
       goal_weight: 0.01       # per px of mean goal distance
       terminal_weight: 0.01   # per px of final goal distance
       collision_weight: 1000.0  # per fraction of the horizon in collision
-      margin: 2.0             # clearance counted as collision in the cost [px]
+      margin: 10.0            # clearance below which a planned step counts as collision [px]
       lambda_pi: 0.0          # paper: 0
     hipbi:
       horizon: 75

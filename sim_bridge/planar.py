@@ -17,7 +17,7 @@ does not end the episode, as in the paper, where SUC and SAFE are separate rates
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -136,15 +136,29 @@ class PlanarWorld:
             self.reached = True
 
     def _swept_clearance(self, q0: np.ndarray, ctx0) -> float:
-        step = float(np.linalg.norm(self.q[0] - q0))
-        n = max(1, int(np.ceil(step / max(0.5 * self.model.radius, 1.0))))
-        s = np.linspace(1.0 / n, 1.0, n)
-        pts = q0 + s[:, None] * (self.q[0] - q0)  # (n, 2)
+        """Smallest clearance over the tick, particle and obstacles interpolated linearly
+        between their positions before (``q0``, ``ctx0``) and after the step (so a box that
+        reversed at the end of its travel is never checked beyond it). Sub-steps are no
+        further apart than half the particle radius (at least 1 px) in relative motion."""
+        ctx1 = self.context()
+        dq = self.q[0] - q0
+        dsph = ctx1.spheres.centers - ctx0.spheres.centers
+        dbox = ctx1.boxes.centers - ctx0.boxes.centers
+        rel = [np.linalg.norm(dq)]
+        if dsph.shape[0]:
+            rel.append(np.linalg.norm(dq - dsph, axis=-1).max())
+        if dbox.shape[0]:
+            rel.append(np.linalg.norm(dq - dbox, axis=-1).max())
+        n = max(1, int(np.ceil(max(rel) / max(0.5 * self.model.radius, 1.0))))
         radii = np.array([self.model.radius])
         worst = np.inf
-        for si, p in zip(s, pts):
-            # Obstacles move at constant velocity within a tick.
-            worst = min(worst, float(min_clearance(p[None], radii, ctx0.predict(si))))
+        for si in np.linspace(1.0 / n, 1.0, n):
+            ctx = replace(
+                ctx0,
+                spheres=replace(ctx0.spheres, centers=ctx0.spheres.centers + si * dsph),
+                boxes=replace(ctx0.boxes, centers=ctx0.boxes.centers + si * dbox),
+            )
+            worst = min(worst, float(min_clearance((q0 + si * dq)[None], radii, ctx)))
         return worst
 
 

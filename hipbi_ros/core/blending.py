@@ -6,9 +6,9 @@ In joint space each pulled-back expert is ``(A_i, b_i)`` (natural form), so the 
 Gaussian with precision ``A = sum_i beta_i A_i`` and information vector ``b = sum_i beta_i b_i``,
 and the most likely action is ``a* = A^-1 b`` - one linear solve per state.
 
-Numerical safety: a ridge ``ridge * (1 + tr(A)/n) * I`` keeps ``A`` positive definite when every
-expert is inactive (it then pulls the action to rest, ``a -> 0``), and any state whose solve
-is not finite gets the zero action (hold) instead of NaN.
+Numerical safety: a relative ridge ``ridge * (tr(A)/n) * I`` (``ridge * I`` when ``A = 0``)
+keeps ``A`` positive definite when experts are inactive (an all-zero ``A`` gives ``a = 0``),
+and any state whose solve is not finite gets the zero action (hold) instead of NaN.
 """
 
 from __future__ import annotations
@@ -26,25 +26,26 @@ def stack_pullbacks(pullbacks: list[Pullback]) -> Pullback:
     )
 
 
-def check_beta(beta, num_experts: int, batch: int) -> np.ndarray:
+def check_beta(beta, num_experts: int, batch: int, name: str = "beta") -> np.ndarray:
     """Validate temperatures and broadcast them to (K, E).
 
     Args:
         beta: (E,) or (K, E) non-negative finite temperatures.
         num_experts: E.
         batch: K.
+        name: parameter name for the messages.
     """
     beta = np.asarray(beta, dtype=float)
     if beta.ndim == 1:
         beta = np.broadcast_to(beta, (batch, beta.shape[0]))
     if beta.ndim != 2 or beta.shape[1] != num_experts or beta.shape[0] not in (1, batch):
         raise ShapeError(
-            f"beta: expected shape ({num_experts},) or ({batch}, {num_experts}), got "
+            f"{name}: expected shape ({num_experts},) or ({batch}, {num_experts}), got "
             f"{np.shape(beta)}"
         )
-    check_finite("beta", beta)
+    check_finite(name, beta)
     if np.any(beta < 0):
-        raise ShapeError(f"beta: temperatures must be >= 0, got min {beta.min():.3g}")
+        raise ShapeError(f"{name}: temperatures must be >= 0, got min {beta.min():.3g}")
     return np.broadcast_to(beta, (batch, num_experts))
 
 
@@ -72,7 +73,7 @@ def blend_unchecked(stacked: Pullback, beta: np.ndarray, ridge: float = 1e-6) ->
 
 
 def solve_spd(A: np.ndarray, b: np.ndarray, ridge: float = 1e-6) -> np.ndarray:
-    """Solve ``(A + ridge (1 + tr A / n) I) a = b`` for a batch; non-finite rows give 0.
+    """Solve ``(A + ridge (tr A / n) I) a = b`` for a batch; non-finite rows give 0.
 
     Args:
         A: (K, n, n) symmetric positive semi-definite.
@@ -82,7 +83,9 @@ def solve_spd(A: np.ndarray, b: np.ndarray, ridge: float = 1e-6) -> np.ndarray:
     n = A.shape[-1]
     A = 0.5 * (A + np.swapaxes(A, -1, -2))
     tr = np.trace(A, axis1=-2, axis2=-1)
-    scale = ridge * (1.0 + np.where(np.isfinite(tr), tr, 0.0) / n)
+    # Relative to the mean eigenvalue, so scaling every temperature leaves a* unchanged;
+    # an all-zero A (every expert inactive) gets an absolute ridge and a* = 0.
+    scale = ridge * np.where(np.isfinite(tr) & (tr > 0), tr / n, 1.0)
     A = A + scale[:, None, None] * np.eye(n)
     with np.errstate(all="ignore"):
         try:

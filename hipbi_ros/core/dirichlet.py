@@ -71,7 +71,10 @@ def sample(alpha, size: int, rng: np.random.Generator, eps: float = 1e-12) -> np
 def inv_digamma(y: np.ndarray, iters: int = 5) -> np.ndarray:
     """Inverse of the digamma function by Newton's method (Minka 2000, Appendix C)."""
     y = np.asarray(y, dtype=float)
-    x = np.where(y >= -2.22, np.exp(y) + 0.5, -1.0 / (y + 0.5772156649015329))
+    x = np.empty_like(y)
+    big = y >= -2.22
+    x[big] = np.exp(y[big]) + 0.5
+    x[~big] = -1.0 / (y[~big] + 0.5772156649015329)
     for _ in range(iters):
         x = x - (digamma(x) - y) / polygamma(1, x)
         x = np.maximum(x, 1e-12)

@@ -85,8 +85,10 @@ def colored_noise(exponent: float, shape: tuple, rng) -> np.ndarray:
     spec_shape = shape[:-1] + (f.shape[0],)
     spec = (rng.standard_normal(spec_shape) + 1j * rng.standard_normal(spec_shape)) * scale
     x = np.fft.irfft(spec, n=H, axis=-1)
-    std = x.std(axis=-1, keepdims=True)
-    return x / np.where(std > 0, std, 1.0)
+    # Normalise by the RMS (not the per-path std about its own mean, which would leave the
+    # low-frequency offset in and inflate the variance across samples by ~20% at exponent 2).
+    rms = np.sqrt(np.mean(x * x, axis=-1, keepdims=True))
+    return x / np.where(rms > 0, rms, 1.0)
 
 
 class ColoredGaussian:

@@ -22,7 +22,7 @@ class RMPflow:
         self.policy = policy
         E = policy.num_experts
         w = np.ones(E) if weights is None else np.asarray(weights, dtype=float)
-        self.weights = check_beta(w, E, 1)[0].copy()
+        self.weights = check_beta(w, E, 1, name="weights")[0].copy()
 
     def action(self, q, qd, ctx) -> np.ndarray:
         """Joint acceleration, (K, n)."""
