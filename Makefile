@@ -5,8 +5,11 @@ export ROS_DOMAIN_ID ?= 42
 PY := .venv/bin/python
 PIP := .venv/bin/pip
 DEPS := "ros-jazzy-rclpy[fastrtps]" ros-jazzy-common-interfaces numpy scipy pin pybullet \
-	rosbags pyyaml matplotlib tqdm pytest hypothesis mcap mcap-ros2-support
-OUT ?= runs/demo
+	rosbags pyyaml matplotlib tqdm pytest hypothesis mcap mcap-ros2-support \
+	colcon-core colcon-ros colcon-python-setup-py colcon-common-extensions ros-jazzy-ament-package
+OUT ?= runs/demo-$(shell date +%Y%m%d-%H%M%S)
+SCENARIO ?= box
+SEED ?= 0
 
 .PHONY: setup demo test bench clean
 
@@ -20,7 +23,7 @@ OUT ?= runs/demo
 setup: .venv/.installed
 
 demo: setup
-	$(PY) -m hipbi_ros.bench --episodes 5 --out $(OUT)
+	$(PY) -m hipbi_ros.demo --scenario $(SCENARIO) --seed $(SEED) --out $(OUT)
 
 test: setup
 	$(PY) -m pytest -q

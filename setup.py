@@ -28,6 +28,12 @@ setup(
     entry_points={
         "console_scripts": [
             "hipbi-bench = hipbi_ros.bench.cli:main",
+            "controller = hipbi_ros.nodes.controller:main",
+            "planner = hipbi_ros.nodes.planner:main",
+            "sim_bridge = sim_bridge.bridge_node:main",
+            "recorder = hipbi_ros.nodes.recorder:main",
+            "hipbi-demo = hipbi_ros.demo:main",
+            "hipbi-bag = hipbi_ros.bag:main",
         ],
     },
 )

@@ -1,0 +1,204 @@
+"""ROS parameters of the stack: the scenario file's parameters plus the node parameters.
+
+Every node declares the same set, so one ``--params-file config/<scenario>.yaml`` serves all of
+them: the scenario's own keys (flattened, e.g. ``hipbi.horizon``; defaults from the installed
+``config/<scenario>.yaml``) and :data:`NODE_PARAMETERS` (rates, topics, modes). Values are
+validated at start and on every live ``set_parameters`` by building the core objects
+(:func:`hipbi_ros.scenario.build`) and checking the node ranges; a refusal names the parameter
+and the accepted range. Unknown parameter names are refused at start.
+"""
+
+from __future__ import annotations
+
+import array
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+
+from hipbi_ros import scenario as scen
+from hipbi_ros.core.exceptions import ConfigError, HipbiError
+
+
+@dataclass(frozen=True)
+class NodeParameter:
+    """A node parameter: default, meaning (with unit), and range or choices."""
+
+    default: object
+    description: str
+    low: Optional[float] = None
+    high: Optional[float] = None
+    choices: Optional[tuple] = None
+
+
+NODE_PARAMETERS = {
+    "sim.rate": NodeParameter(
+        50.0, "sim_bridge tick rate [Hz]. Planar worlds: one world step per tick, so model "
+        "units per step convert to ROS units per second with this rate (also read by the "
+        "controller and planner). Panda: physics rate.", 1.0, 5000.0),
+    "sim.headless": NodeParameter(True, "PyBullet without a GUI window (Panda scenes)."),
+    "sim.publish_clock": NodeParameter(False, "publish /clock (sim time) from the bridge."),
+    "sim.start_after": NodeParameter(
+        ["/hipbi/temperatures"], "topics that must have delivered a message (besides the "
+        "controller's reference) before the episode clock starts; [''] = none."),
+    "sim.exit_on_done": NodeParameter(False, "the bridge exits when the episode ends."),
+    "sim.render_file": NodeParameter(
+        "", "PNG written with a rendered frame when the episode ends ('' = none; Panda)."),
+    "sim.frame_id": NodeParameter("world", "frame of the goal, obstacle and marker topics."),
+    "controller.rate": NodeParameter(500.0, "controller tick rate [Hz] (Panda FCI: 1000).",
+                                     1.0, 5000.0),
+    "controller.command_mode": NodeParameter(
+        "velocity", "what the command topic carries: integrated joint velocities or "
+        "positions (ros2_control forward_velocity/position controller).",
+        choices=("velocity", "position")),
+    "controller.command_topic": NodeParameter(
+        "/hipbi/command", "std_msgs/Float64MultiArray command topic (e.g. "
+        "/forward_velocity_controller/commands)."),
+    "planner.rate": NodeParameter(10.0, "planning cycles per second [Hz].", 0.1, 1000.0),
+    "planner.lookahead": NodeParameter(
+        0, "look-ahead steps of the planner; 0 = hipbi.horizon of the scenario file.", 0, 1000),
+    "diagnostics.period": NodeParameter(1.0, "/diagnostics publishing period [s].",
+                                        0.05, 60.0),
+}
+# Parameters ROS itself declares or the user may pass.
+BUILTIN_PREFIXES = ("use_sim_time", "qos_overrides.", "start_type_description_service")
+PLANAR = ("box", "maze")
+
+
+def descriptor(name: str) -> ParameterDescriptor:
+    p = NODE_PARAMETERS.get(name)
+    if p is None:
+        return ParameterDescriptor(description=f"scenario parameter (see config/*.yaml): {name}")
+    d = ParameterDescriptor(description=p.description)
+    if p.choices:
+        d.additional_constraints = "one of: " + ", ".join(p.choices)
+    if p.low is not None and isinstance(p.default, float):
+        d.floating_point_range = [FloatingPointRange(from_value=p.low, to_value=p.high)]
+    elif p.low is not None and isinstance(p.default, int):
+        d.integer_range = [IntegerRange(from_value=int(p.low), to_value=int(p.high), step=1)]
+    return d
+
+
+def plain(value):
+    """rclpy parameter value as plain Python (arrays -> lists)."""
+    if isinstance(value, (array.array, tuple)):
+        return list(value)
+    return value
+
+
+def time_scale(params: dict) -> float:
+    """Model time units per second: sim.rate for the planar worlds (steps), 1 for the Panda."""
+    return float(params["sim.rate"]) if params.get("scenario") in PLANAR else 1.0
+
+
+def floor_height(params: dict):
+    """Context.floor_height: ``world.floor_height``; Panda scenes default to the table top
+    (z = 0), the planar worlds have no floor."""
+    default = 0.0 if str(params.get("scenario", "")).startswith("panda") else None
+    return params.get("world.floor_height", default)
+
+
+def check_node_parameter(name: str, value) -> None:
+    p = NODE_PARAMETERS[name]
+    if p.choices and value not in p.choices:
+        raise ConfigError(f"{name}: expected one of {', '.join(p.choices)}, got {value!r}")
+    if p.low is not None:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if not ok or not (p.low <= value <= p.high):
+            raise ConfigError(f"{name}: expected a value in [{p.low}, {p.high}], got {value!r}")
+    if isinstance(p.default, str) and name.endswith("_topic") and not str(value).startswith("/"):
+        raise ConfigError(f"{name}: expected an absolute topic name, got {value!r}")
+
+
+def validate(params: dict, known: set):
+    """Raise ConfigError (naming the parameter) unless ``params`` builds a scenario.
+
+    Returns:
+        the built :class:`hipbi_ros.scenario.Scenario`.
+    """
+    unknown = sorted(
+        k for k in params if k not in known and not k.startswith(BUILTIN_PREFIXES)
+    )
+    if unknown:
+        raise ConfigError(f"{unknown[0]}: unknown parameter (not in the scenario file or "
+                          f"the node parameters); unknown: {unknown}")
+    for name in NODE_PARAMETERS:
+        check_node_parameter(name, params[name])
+    look = int(params["planner.lookahead"]) or None
+    try:
+        built = scen.build(params, lookahead=look)
+        if params.get("scenario") in PLANAR:
+            scen.build_world(params)  # the world.* parameters the bridge uses
+        return built
+    except HipbiError:
+        raise
+    except (TypeError, KeyError, AttributeError) as e:  # malformed values reach the core
+        raise ConfigError(f"scenario parameters: {e}") from None
+
+
+class ScenarioParameters:
+    """Declares, validates and tracks a node's parameters (see module docstring).
+
+    The node must be created with ``automatically_declare_parameters_from_overrides=True``
+    so the params file's keys are declared with their types. After construction,
+    :attr:`values` holds the flat dict and :attr:`scenario` the built core objects;
+    ``on_change(scenario)`` is called after an accepted live change.
+
+    Raises:
+        ConfigError: at start, naming the offending parameter.
+    """
+
+    def __init__(self, node, on_change: Optional[Callable] = None):
+        self.node = node
+        self.on_change = on_change
+        if not node.has_parameter("scenario"):
+            node.declare_parameter("scenario", "box", ParameterDescriptor(
+                description="scenario name: " + ", ".join(scen.SCENARIOS), read_only=True))
+        name = node.get_parameter("scenario").value
+        try:
+            defaults = scen.scenario_params(name)
+        except HipbiError as e:
+            raise ConfigError(f"scenario: {e}") from None
+        self.known = set(defaults) | set(NODE_PARAMETERS) | {"scenario"}
+        for k, v in defaults.items():
+            if not node.has_parameter(k):
+                node.declare_parameter(k, v, descriptor(k))
+        for k, p in NODE_PARAMETERS.items():
+            if not node.has_parameter(k):
+                node.declare_parameter(k, p.default, descriptor(k))
+        names = node.list_parameters([], 0).names  # every declared name, overrides included
+        self.values = {p.name: plain(p.value) for p in node.get_parameters(names)}
+        self.scenario = validate(self.values, self.known)
+        node.add_on_set_parameters_callback(self.set_parameters_callback)
+        node.add_post_set_parameters_callback(self.post_set_parameters_callback)
+        self._pending = None
+
+    def set_parameters_callback(self, parameters) -> SetParametersResult:
+        candidate = dict(self.values)
+        for p in parameters:
+            if p.name == "scenario" and p.value != self.values.get("scenario"):
+                return SetParametersResult(
+                    successful=False, reason="scenario: cannot change at run time; restart")
+            candidate[p.name] = plain(p.value)
+        try:
+            built = validate(candidate, self.known)
+        except HipbiError as e:
+            return SetParametersResult(successful=False, reason=str(e))
+        self._pending = (candidate, built)
+        return SetParametersResult(successful=True)
+
+    def post_set_parameters_callback(self, parameters) -> None:
+        if self._pending is None:
+            return
+        self.values, self.scenario = self._pending
+        self._pending = None
+        if self.on_change is not None:
+            self.on_change(self.scenario)
+
+    def __getitem__(self, name):
+        return self.values[name]

@@ -1,0 +1,132 @@
+"""Planner node (slow loop): HiPBI's iCEM over the temperatures at ``planner.rate``.
+
+Each cycle plans from the latest joint state and the world predicted to now
+(:class:`~hipbi_ros.core.planners.hipbi.HiPBIPlanner`, warm-started from the previous cycle)
+and publishes the temperatures on ``/hipbi/temperatures`` as a ``sensor_msgs/JointState``:
+``name`` = expert names (the order of ``experts.names``), ``position`` = beta handed to the
+controller (``hipbi.execute``: best sample or mean), ``velocity`` = the Dirichlet concentration
+alpha of the first segment, ``effort`` = its mean alpha / sum(alpha); ``header.stamp`` = the
+time the plan was published. A cycle that takes longer than the period delays the next one
+(no backlog); the achieved rate is on ``/diagnostics``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from hipbi_ros.core.exceptions import HipbiError
+from hipbi_ros.core.planners import HiPBIPlanner
+from hipbi_ros.nodes import conversions as conv
+from hipbi_ros.nodes import qos, topics
+from hipbi_ros.nodes.lifecycle import shutting_down
+from hipbi_ros.nodes.inputs import WorldInputs, workspace_dim
+from hipbi_ros.nodes.params import ScenarioParameters, floor_height, time_scale
+from hipbi_ros.nodes.timing import DeadlineLoop, Meter, diagnostic_array, log_errors
+
+
+class Planner(Node):
+    """See module docstring."""
+
+    def __init__(self):
+        super().__init__("planner", automatically_declare_parameters_from_overrides=True)
+        self.params = ScenarioParameters(self, on_change=self.configure)
+        self.meter = Meter(200)
+        self.last_cost = float("nan")
+        self.configure(self.params.scenario)
+        p = self.params
+        self.inputs = WorldInputs(self, self.policy.model.joint_names, self.dim, self.ts,
+                                  floor_height(p.values))
+        self.pub = self.create_publisher(
+            JointState, topics.TEMPERATURES, qos.PLAN_PUB,
+            event_callbacks=qos.event_callbacks(self, topics.TEMPERATURES, True))
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAG_PUB)
+        self.create_timer(p["diagnostics.period"], self.diagnostics_callback)
+        self.loop = DeadlineLoop(p["planner.rate"], self.cycle, "planner", log_errors(self),
+                                 alive=self.context.ok, catch_up=False)
+        self.loop.start()
+        self.get_logger().info(
+            f"planner: {p['scenario']} at {p['planner.rate']:g} Hz, horizon "
+            f"{self.planner.config.horizon}, experts {self.policy.names}")
+
+    def configure(self, scenario) -> None:
+        self.policy = scenario.policy
+        self.dim = workspace_dim(self.policy.model)
+        self.ts = time_scale(self.params.values)
+        self.planner = HiPBIPlanner(scenario.policy, scenario.cost, scenario.hipbi)
+        self.planner.reset(int(self.params.values.get("seed", 0)))
+        if hasattr(self, "loop"):
+            self.loop.set_rate(self.params["planner.rate"])
+            self.inputs.time_scale = self.ts
+
+    def cycle(self) -> None:
+        if not self.inputs.ready():
+            return
+        t0 = time.perf_counter()
+        now = self.get_clock().now().nanoseconds
+        q, qd = self.inputs.model_state()
+        # The state is older than now: predict the world to the state's time, not beyond.
+        ctx = self.inputs.context(self.inputs.state.stamp_ns or now)
+        planner = self.planner
+        try:
+            plan = planner.command(q, qd, ctx)
+        except HipbiError as e:
+            self.get_logger().error(f"planner: {e}", throttle_duration_sec=2.0)
+            return
+        if not np.all(np.isfinite(plan.beta)):
+            self.get_logger().error("planner: non-finite temperatures, not published")
+            return
+        self.last_cost = float(plan.cost)
+        self.pub.publish(conv.temperatures_msg(
+            planner.names, plan.beta, plan.alpha, self.get_clock().now().nanoseconds))
+        self.meter.tick(time.perf_counter() - t0)
+
+    def diagnostics_callback(self) -> None:
+        now = self.get_clock().now()
+        values = {
+            "rate_hz": self.meter.rate(),
+            "target_rate_hz": float(self.params["planner.rate"]),
+            "cycles": self.meter.count,
+            "compute_ms_mean": self.meter.mean_ms(),
+            "compute_ms_max": self.meter.max_ms(),
+            "cost": self.last_cost,
+        }
+        values.update(self.inputs.ages_ms(now.nanoseconds))
+        values.update(self.inputs.rejected_values())
+        self.diag_pub.publish(diagnostic_array(
+            "hipbi_ros: planner", self.get_name(), values, now.to_msg()))
+
+    def destroy_node(self):
+        if hasattr(self, "loop"):
+            self.loop.stop(timeout=5.0)
+        super().destroy_node()
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    try:
+        node = Planner()
+    except HipbiError as e:
+        print(f"planner: refusing to start: {e}", flush=True)
+        rclpy.try_shutdown()
+        raise SystemExit(2)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RuntimeError:
+        if not shutting_down():  # rclpy's take_message can fail mid-SIGINT: a clean stop
+            raise
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

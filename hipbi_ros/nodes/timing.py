@@ -1,0 +1,138 @@
+"""Pacing and measurement shared by the nodes: an absolute-deadline loop, rate/compute meters,
+and the ``/diagnostics`` message.
+
+An rclpy timer at 1 ms reaches only ~900 Hz on this machine kind; a thread that sleeps to
+absolute deadlines holds the rate (a missed deadline is counted and the schedule restarts from
+now instead of bursting to catch up).
+"""
+
+from __future__ import annotations
+
+import threading
+import traceback
+import time
+from collections import deque
+from typing import Callable
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+
+class DeadlineLoop:
+    """Call ``fn()`` at ``rate`` [Hz] from a daemon thread, paced by absolute deadlines.
+
+    ``catch_up``: a tick up to one period late is followed at once by the next (the average
+    rate holds); False: any late tick restarts the schedule (a slow planning cycle delays the
+    next one). ``alive``: the loop ends when it returns False (ROS context shut down).
+    """
+
+    def __init__(self, rate: float, fn: Callable[[], None], name: str = "loop",
+                 on_error: Callable[[BaseException], None] = None,
+                 alive: Callable[[], bool] = None, catch_up: bool = True):
+        self.period = 1.0 / float(rate)
+        self.fn = fn
+        self.on_error = on_error
+        self.alive = alive or (lambda: True)
+        self.catch_up = catch_up
+        self.overruns = 0
+        self.errors = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self, timeout: float = 1.0) -> None:
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
+
+    def set_rate(self, rate: float) -> None:
+        self.period = 1.0 / float(rate)
+
+    def _run(self) -> None:
+        deadline = time.monotonic()
+        while not self._stop.is_set():
+            if not self.alive():  # the ROS context is shut down: nothing may publish now
+                break
+            try:
+                self.fn()
+            except Exception as e:  # noqa: BLE001 - a bad tick must not kill the loop
+                if not self.alive():
+                    break  # shut down mid-tick (publish on an invalid context): just stop
+                self.errors += 1
+                if self.on_error is not None:
+                    self.on_error(e)
+                else:
+                    traceback.print_exc()
+            deadline += self.period
+            delay = deadline - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -self.period or not self.catch_up:
+                # Late: restart the schedule from now rather than burst to catch up (with
+                # catch_up, up to one period of lateness is made up to hold the rate).
+                self.overruns += delay < -self.period
+                deadline = time.monotonic()
+
+
+class Meter:
+    """Achieved rate [Hz] and durations [ms] over the last ``window`` events."""
+
+    def __init__(self, window: int = 1000):
+        self.times = deque(maxlen=window)
+        self.durations = deque(maxlen=window)
+        self.count = 0
+
+    def tick(self, duration_s: float = 0.0, now: float = None) -> None:
+        self.times.append(time.monotonic() if now is None else now)
+        self.durations.append(duration_s)
+        self.count += 1
+
+    def rate(self) -> float:
+        if len(self.times) < 2:
+            return 0.0
+        span = self.times[-1] - self.times[0]
+        return (len(self.times) - 1) / span if span > 0 else 0.0
+
+    def mean_ms(self) -> float:
+        return 1e3 * float(np.mean(self.durations)) if self.durations else 0.0
+
+    def max_ms(self) -> float:
+        return 1e3 * float(np.max(self.durations)) if self.durations else 0.0
+
+    def percentile_ms(self, p: float) -> float:
+        return 1e3 * float(np.percentile(self.durations, p)) if self.durations else 0.0
+
+
+def diagnostic_array(name: str, hardware_id: str, values: dict, stamp, level=None,
+                     message: str = "ok") -> DiagnosticArray:
+    """One DiagnosticStatus named ``name`` with ``values`` as KeyValues (floats to 4 digits)."""
+    st = DiagnosticStatus()
+    st.level = DiagnosticStatus.OK if level is None else level
+    st.name = name
+    st.hardware_id = hardware_id
+    st.message = message
+    st.values = [
+        KeyValue(key=k, value=(f"{v:.4g}" if isinstance(v, float) else str(v)))
+        for k, v in values.items()
+    ]
+    arr = DiagnosticArray()
+    arr.header.stamp = stamp
+    arr.status = [st]
+    return arr
+
+
+def age_ms(now_ns: int, stamp_ns: int) -> float:
+    """Age of a stamp on the receiver's clock [ms]; inf when never received (stamp 0)."""
+    return float("inf") if not stamp_ns else (now_ns - stamp_ns) / 1e6
+
+
+def log_errors(node) -> Callable[[BaseException], None]:
+    """An ``on_error`` for :class:`DeadlineLoop` that logs the traceback (throttled)."""
+
+    def on_error(_e):
+        node.get_logger().error(f"loop tick failed:\n{traceback.format_exc()}",
+                                throttle_duration_sec=2.0)
+
+    return on_error

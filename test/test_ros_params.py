@@ -1,0 +1,129 @@
+"""Node parameters and message conversions, in process (no subprocesses, no sleeps).
+
+Parameters: invalid values are refused at start and on live set_parameters with a reason that
+names the parameter; an accepted change is applied. Conversions: what the nodes put on the
+wire reads back identically, and malformed input is rejected with a named error.
+"""
+
+import numpy as np
+import pytest
+import rclpy
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from rclpy.parameter import Parameter
+
+from hipbi_ros.core.exceptions import ConfigError, HipbiError
+from hipbi_ros.core.types import Boxes, Context, Spheres
+from hipbi_ros.nodes import conversions as conv
+
+
+@pytest.fixture
+def ros():
+    def start(*overrides):
+        args = ["--ros-args"]
+        for o in overrides:
+            args += ["-p", o]
+        rclpy.init(args=args)
+
+    yield start
+    rclpy.try_shutdown()
+
+
+@pytest.mark.parametrize("override, name", [
+    ("controller.rate:=-5.0", "controller.rate"),
+    ("controller.command_mode:=torque", "controller.command_mode"),
+    ("world.bogus:=1.0", "world.bogus"),
+    ("rmpflow.weights:=[1.0, 2.0]", "rmpflow.weights"),
+    ("hipbi.horizon:=0", "horizon"),
+])
+def test_invalid_parameter_at_start_is_refused_naming_it(ros, override, name):
+    from hipbi_ros.nodes.controller import Controller
+
+    ros(override)
+    with pytest.raises(ConfigError, match=name):
+        Controller()
+
+
+def test_live_set_parameters_refuses_bad_values_with_a_reason_and_applies_good_ones(ros):
+    from hipbi_ros.nodes.controller import Controller
+
+    ros("scenario:=maze")
+    node = Controller()
+    try:
+        bad = [
+            Parameter("controller.rate", value=0.0),
+            Parameter("controller.command_mode", value="torque"),
+            Parameter("rmpflow.weights", value=[1.0, 1.0]),
+            Parameter("world.goal_tolerance", value=-1.0),
+        ]
+        for p in bad:
+            (res,) = node.set_parameters([p])
+            assert not res.successful
+            assert p.name.split(".")[-1] in res.reason, res.reason
+        (res,) = node.set_parameters([Parameter("controller.rate", value=400.0)])
+        assert res.successful
+        assert node.loop.period == pytest.approx(1 / 400.0)
+        assert node.params["controller.rate"] == 400.0
+    finally:
+        node.destroy_node()
+
+
+def test_temperatures_message_is_self_describing_and_round_trips():
+    names = ["goal", "spheres", "damping"]
+    msg = conv.temperatures_msg(names, [0.5, 0.3, 0.2], [[5.0, 3.0, 2.0]], 123)
+    assert list(msg.name) == names
+    assert np.allclose(msg.effort, [0.5, 0.3, 0.2])
+    # Any order on the wire, the policy's order out.
+    t = conv.temperatures_from_msg(msg, ["damping", "goal", "spheres"])
+    assert np.allclose(t.beta, [0.2, 0.5, 0.3]) and t.stamp_ns == 123
+
+
+@pytest.mark.parametrize("beta, names, match", [
+    ([0.5, 0.6, 0.2], ["a", "b", "c"], "summing to 1"),
+    ([1.2, -0.2, 0.0], ["a", "b", "c"], ">= 0"),
+    ([np.nan, 0.5, 0.5], ["a", "b", "c"], "finite"),
+    ([0.5, 0.3, 0.2], ["a", "b", "x"], "expected the experts"),
+])
+def test_malformed_temperatures_are_rejected_with_a_named_error(beta, names, match):
+    msg = conv.temperatures_msg(names, beta, [[1.0, 1.0, 1.0]], 1)
+    with pytest.raises(HipbiError, match=match):
+        conv.temperatures_from_msg(msg, ["a", "b", "c"])
+
+
+def test_joint_state_is_read_by_name_and_rejects_missing_or_nonfinite_joints():
+    msg = conv.joint_state_msg(["y", "x", "extra"], [2.0, 1.0, 9.0], [20.0, 10.0, 0.0], 5)
+    s = conv.joint_state_from_msg(msg, ["x", "y"])
+    assert np.allclose(s.q, [1, 2]) and np.allclose(s.qd, [10, 20])
+    with pytest.raises(HipbiError, match="missing joints"):
+        conv.joint_state_from_msg(msg, ["x", "z"])
+    msg.position[1] = float("inf")
+    with pytest.raises(HipbiError, match="finite"):
+        conv.joint_state_from_msg(msg, ["x", "y"])
+
+
+coord = st.floats(-1e4, 1e4, allow_nan=False)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.tuples(coord, coord, coord, coord, st.floats(0, 100)), max_size=6))
+def test_world_snapshot_round_trips_through_pointcloud2(spheres):
+    rows = np.array(spheres, float).reshape(-1, 5)
+    ctx = Context(goal=np.array([1.0, 2.0]), goal_velocity=np.array([0.5, 0.0]),
+                  spheres=Spheres(rows[:, :2], rows[:, 4], rows[:, 2:4]),
+                  boxes=Boxes(np.zeros((1, 2)), np.ones((1, 2)), np.zeros((1, 2))))
+    s = conv.cloud_from_msg(conv.cloud_msg(conv.SPHERE_FIELDS, conv.sphere_rows(ctx), 1),
+                            conv.SPHERE_FIELDS, "spheres")
+    back = conv.spheres_from_rows(s, 2)
+    assert np.allclose(back.centers, ctx.spheres.centers)
+    assert np.allclose(back.velocities, ctx.spheres.velocities)
+    assert np.allclose(back.radii, ctx.spheres.radii)
+    g = conv.cloud_from_msg(conv.cloud_msg(conv.GOAL_FIELDS, conv.goal_rows(ctx), 1),
+                            conv.GOAL_FIELDS, "goal")
+    goal, gv = conv.goal_from_rows(g, 2)
+    assert np.allclose(goal, ctx.goal) and np.allclose(gv, ctx.goal_velocity)
+
+
+def test_negative_radius_is_rejected():
+    rows = np.array([[0, 0, 0, 0, 0, 0, -1.0]])
+    with pytest.raises(HipbiError, match="radius"):
+        conv.spheres_from_rows(rows, 2)
