@@ -180,16 +180,10 @@ def build(params: dict, lookahead: Optional[int] = None, seed: Optional[int] = N
     name = params.get("scenario")
     check_choice("scenario", name, SCENARIOS)
     if name.startswith("panda"):
-        from hipbi_ros.core.models.panda import PandaModel  # pinocchio only where needed
-
-        model = PandaModel(**_sub(params, "model"))
-        from hipbi_ros.core import experts as ex_mod
-
-        extra = getattr(ex_mod, "PANDA_EXPERT_TYPES", {})
+        model, experts = _panda(params)
     else:
         model = _construct_model(params)
-        extra = {}
-    experts = build_experts(params, extra)
+        experts = build_experts(params)
     policy = BlendedPolicy(model, experts, float(params.get("blend.ridge", 1e-6)))
     w = params.get("rmpflow.weights")
     weights = np.ones(len(experts)) if w is None else np.asarray(w, float)
@@ -211,12 +205,42 @@ def build(params: dict, lookahead: Optional[int] = None, seed: Optional[int] = N
     ip = {k: v for k, v in _sub(params, "icem_mpc").items() if not k.startswith("icem.")}
     ip.update(overrides)
     icem_mpc = _construct_frozen(ICEMMPCConfig, ip, _icem(params, "icem_mpc"), "icem_mpc")
-    cost = _construct(TaskCost, _sub(params, "cost"), "cost")
+    cost_kw = _sub(params, "cost")
+    if name.startswith("panda") and "points" not in cost_kw:
+        # The fixed base spheres sit on the table: only the moving points count for collision.
+        cost_kw["points"] = tuple(int(i) for i in model.arm_points)
+    if isinstance(cost_kw.get("points"), list):
+        cost_kw["points"] = tuple(int(i) for i in cost_kw["points"])
+    cost = _construct(TaskCost, cost_kw, "cost")
     return Scenario(name, params, policy, weights, hipbi, icem_mpc, cost)
 
 
 def _construct_frozen(cls, kwargs, icem, where):
     return _construct(cls, dict(kwargs, icem=icem), where)
+
+
+def _panda(params: dict):
+    """Panda model (pinocchio, imported only here) and its eight experts."""
+    from hipbi_ros.core.experts.panda_set import EXPERT_NAMES, panda_experts
+    from hipbi_ros.core.models.panda import PandaModel
+
+    try:
+        model = PandaModel(**_sub(params, "model"))
+    except TypeError as e:
+        raise ConfigError(f"model: {e}") from None
+    names = params.get("experts.names", list(EXPERT_NAMES))
+    if list(names) != list(EXPERT_NAMES):
+        raise ConfigError(
+            f"experts.names: the Panda uses the eight experts {list(EXPERT_NAMES)} in this "
+            f"order, got {names}"
+        )
+    overrides = {}
+    for n in EXPERT_NAMES:
+        spec = _sub(params, f"experts.{n}")
+        spec.pop("type", None)
+        overrides[n] = {k: (np.asarray(v, float) if isinstance(v, list) else v)
+                        for k, v in spec.items()}
+    return model, panda_experts(model, overrides)
 
 
 def _construct_model(params: dict) -> PointMass:

@@ -138,6 +138,18 @@ def _planar(cell: Cell):
     return _CACHE[key]
 
 
+def _panda(env: str):
+    """Scenario, episode config and a PyBullet scene reused by this worker process."""
+    if env not in _CACHE:
+        from hipbi_ros.bench.panda import _make_scene, episode_config
+        from hipbi_ros.scenario import build, scenario_params
+
+        scen = build(scenario_params(env))
+        config = episode_config(scen)
+        _CACHE[env] = (scen, config, _make_scene(config, scen.policy.model))
+    return _CACHE[env]
+
+
 def run_task(task) -> tuple:
     """Run one episode of a cell; returns (cell index, seed, metrics dict)."""
     idx, cell, seed = task
@@ -145,8 +157,11 @@ def run_task(task) -> tuple:
     if cell.env in PANDA_ENVS:
         from hipbi_ros.bench.panda import run_panda_episode
 
-        m = run_panda_episode(cell.method, cell.env.split("_")[1], cell.obstacles, seed)
-        m = {k: m[k] for k in ("success", "safe", "l2d", "ts")}
+        scen, config, scene = _panda(cell.env)
+        m = run_panda_episode(cell.method, cell.env.split("_")[1], cell.obstacles, seed,
+                              config, policy=scen.policy, scene=scene)
+        m = {k: m[k] for k in ("success", "safe", "l2d", "ts", "worst_joint_margin",
+                                "max_speed_ratio", "collisions")}
     else:
         from hipbi_ros.bench.episode import run_episode
 
@@ -174,6 +189,10 @@ def summarize(cell: Cell, metrics: list, seed0: int) -> dict:
         ts_mean=float(ts.mean()),
         ts_std=float(ts.std()),
         latency=int(metrics[0].get("latency", 0)),
+        **({} if "worst_joint_margin" not in metrics[0] else {
+            "worst_joint_margin": float(min(m["worst_joint_margin"] for m in metrics)),
+            "max_speed_ratio": float(max(m["max_speed_ratio"] for m in metrics)),
+        }),
         wall_s=float(sum(m["wall_s"] for m in metrics)),
     )
     return row
@@ -218,6 +237,7 @@ def run_cells(cells: list, episodes: int, seed: int, jobs: int, progress: bool =
 FIELDS = [
     "env", "method", "lookahead", "mode", "speed", "obstacles", "episodes", "seed", "suc",
     "safe", "l2d_mean", "l2d_std", "ts_mean", "ts_std", "latency", "wall_s",
+    "worst_joint_margin", "max_speed_ratio",
 ]
 
 

@@ -122,5 +122,10 @@ def make_all(rows: list, cells: list, args) -> None:
             return
         for m in ("rmpflow", "hipbi"):
             if any(c.method == m and c.env.startswith("panda") for c in cells):
-                render_episode_strip(m, "dynamic", 5, args.seed,
-                                     os.path.join(out, f"panda_{m}_frames.png"))
+                from hipbi_ros.bench.cli import _panda
+
+                env = next(c.env for c in cells if c.env.startswith("panda"))
+                _, config, _ = _panda(env)
+                k = max(c.obstacles for c in cells if c.env == env)
+                render_episode_strip(m, env.split("_")[1], k, args.seed,
+                                     os.path.join(out, f"panda_{m}_frames.png"), config=config)

@@ -10,11 +10,12 @@ collision), averaged over the horizon, plus a terminal goal term.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, NamedTuple
+from typing import Callable, NamedTuple, Optional
 
 import numpy as np
 
 from hipbi_ros.core.exceptions import check_range
+from hipbi_ros.core.geometry import max_last, norm_last
 from hipbi_ros.core.models.base import RobotModel
 from hipbi_ros.core.types import Context
 
@@ -105,7 +106,10 @@ def simulate(
         q0, qd0: (K, n) start states.
         ctx: world now.
         action_fn: ``action_fn(k, q, qd, ctx_k) -> (a (K, n), logdet (K,) or None)``, called
-            at each integration step with the look-ahead step index ``k``.
+            at each integration step with the look-ahead step index ``k``; it may return a third
+            item, the :class:`Kinematics` it evaluated at ``(q, qd)``, whose points then serve
+            the previous look-ahead step's end (so the cost needs no second kinematics pass
+            over the whole horizon, only one for the last step).
         horizon: number of look-ahead steps H (>= 1).
         dt: look-ahead step [s or world steps].
         substeps: integration steps per look-ahead step.
@@ -119,19 +123,27 @@ def simulate(
     qs = np.empty((K, horizon, n))
     qds = np.empty((K, horizon, n))
     logdet = np.zeros((K, horizon))
+    step_points = []  # points at the end of look-ahead steps 0 .. H-2, from action_fn
     i = 0
     for k in range(horizon):
-        for _ in range(substeps):
-            a, ld = action_fn(k, q, qd, fc.step_contexts[i])
+        for j in range(substeps):
+            out = action_fn(k, q, qd, fc.step_contexts[i])
+            a, ld = out[0], out[1]
+            if j == 0 and k > 0 and len(out) > 2:
+                step_points.append(out[2].points)  # (q, qd) ended look-ahead step k - 1
             i += 1
             if ld is not None:
                 logdet[:, k] += ld / substeps
             q, qd, _ = model.integrate(q, qd, a, h)
         qs[:, k] = q
         qds[:, k] = qd
-    kin = model.kinematics(qs.reshape(K * horizon, n), qds.reshape(K * horizon, n))
-    P, d = kin.points.shape[1:]
-    points = kin.points.reshape(K, horizon, P, d)
+    if len(step_points) == horizon - 1:
+        kin = model.kinematics(q, qd)  # the last step's end
+        points = np.stack(step_points + [kin.points], axis=1)  # (K, H, P, d)
+    else:
+        kin = model.kinematics(qs.reshape(K * horizon, n), qds.reshape(K * horizon, n))
+        P, d = kin.points.shape[1:]
+        points = kin.points.reshape(K, horizon, P, d)
     return Trajectory(points, qs, qds, kin.radii, fc.end_contexts, logdet, fc)
 
 
@@ -155,8 +167,8 @@ def trajectory_clearance(points: np.ndarray, radii: np.ndarray, fc: Forecast) ->
     if fc.box_half.shape[0]:
         rel = points[:, :, :, None, :] - fc.box_centers[None, :, None]  # (K,H,P,B,d)
         u = np.abs(rel) - fc.box_half
-        outside = np.linalg.norm(np.maximum(u, 0.0), axis=-1)
-        sdf = outside + np.minimum(u.max(axis=-1), 0.0)
+        outside = norm_last(np.maximum(u, 0.0))
+        sdf = outside + np.minimum(max_last(u), 0.0)
         out = np.minimum(out, (sdf - radii[:, None]).min(axis=(-1, -2)))
     if fc.floor_height is not None and points.shape[-1] == 3:
         d = points[..., 2] - fc.floor_height - radii
@@ -175,6 +187,8 @@ class TaskCost:
         margin: clearance below which a step counts as a collision [unit].
         point: robot point whose distance to the goal is measured.
         lambda_pi: weight of ``log pi(a | beta, s)`` (HiPBI only; see the planner).
+        points: robot points whose clearance counts (None: all), e.g. the Panda's moving
+            spheres without the fixed base spheres that rest on the table.
     """
 
     goal_weight: float = 1.0
@@ -183,12 +197,17 @@ class TaskCost:
     margin: float = 0.0
     point: int = 0
     lambda_pi: float = 0.0
+    points: Optional[tuple] = None
 
     def __call__(self, traj: Trajectory) -> np.ndarray:
         """Cost of each rollout, (K,)."""
         fc = traj.forecast
         dist = np.linalg.norm(traj.points[:, :, self.point] - fc.goals[None], axis=-1)  # (K, H)
-        clear = trajectory_clearance(traj.points, traj.radii, fc)
+        if self.points is None:
+            clear = trajectory_clearance(traj.points, traj.radii, fc)
+        else:
+            idx = np.asarray(self.points)
+            clear = trajectory_clearance(traj.points[:, :, idx], traj.radii[idx], fc)
         cost = self.goal_weight * dist.mean(axis=1) + self.terminal_weight * dist[:, -1]
         cost = cost + self.collision_weight * np.mean(clear < self.margin, axis=1)
         if self.lambda_pi:

@@ -1,0 +1,56 @@
+# Franka Panda in PyBullet (paper Sec. V, "Manipulation Environment"), dynamic setting:
+# 1 to 5 spheres (world.n_obstacles) moving at constant velocity, bouncing along the path between the boxes.
+# Units: m, s, rad. Read by hipbi-bench (--env panda_dynamic) and by the controller, planner
+# and sim_bridge nodes (--params-file). Official Panda limits are enforced by the model.
+/**:
+  ros__parameters:
+    scenario: panda_dynamic
+    seed: 0
+    world:
+      setting: dynamic
+      n_obstacles: 5        # the bridge's episode; hipbi-bench sweeps --obstacles
+      max_time: 20.0          # episode length [s]
+      goal_tolerance: 0.05    # target radius [m]
+      floor_height: 0.0       # table top [m] (floor expert, cost)
+    model:
+      margin: 0.0             # share of the official limits kept in reserve
+    experts:
+      names: [goal, spheres, boxes, floor, self_collision, joint_limits, velocity_limits, damping]
+      goal: {gain: 3.0, damping: 4.0, softness: 8.0, w_far: 1.0, w_near: 5.0, sigma: 0.1}
+      spheres: {weight: 2.0, r_w: 0.2, gain: 6.0, length: 0.04, damping: 4.0, sigma_v: 0.05, gate_eps: 0.05}
+      boxes: {weight: 2.0, r_w: 0.15, gain: 6.0, length: 0.04, damping: 4.0, sigma_v: 0.05, gate_eps: 0.05}
+      damping: {gain: 2.0, weight: 0.05}
+    rmpflow:
+      weights: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+    cost:
+      goal_weight: 1.0        # per m of mean end-effector goal distance
+      terminal_weight: 2.0    # per m of final goal distance
+      collision_weight: 100.0 # per fraction of the look-ahead in collision
+      margin: 0.02            # planned clearance below which a step counts as collision [m]
+      lambda_pi: 0.0          # paper: 0
+    hipbi:
+      horizon: 25             # look-ahead steps (paper: 25 = 2.5 s at 10 Hz)
+      dt: 0.1                 # look-ahead step [s]
+      substeps: 2
+      segments: 1
+      alpha_scale: 2.0
+      s_min: 2.0
+      s_max: 200.0
+      warm_precision: 8.0
+      prior_mix: 0.5
+      beta_floor: 0.05
+      execute: best
+      icem: {population: 32, elites: 6, iterations: 3, population_decay: 1.25, keep_elites: 0.3, momentum: 0.1}
+    icem_mpc:
+      horizon: 25
+      dt: 0.1
+      icem: {population: 32, elites: 6, iterations: 3}
+    bench:
+      plan_hz: 10.0           # planning rate of the asynchronous HiPBI episodes [Hz]
+      control_hz: 100.0       # control and simulation rate of the episodes [Hz]
+    sim:
+      rate: 100.0             # bridge physics / control period [Hz]
+    controller:
+      rate: 200.0             # controller tick [Hz]
+    planner:
+      rate: 10.0              # planning cycles per second [Hz]
