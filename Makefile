@@ -11,9 +11,12 @@ OUT ?= runs/demo-$(shell date +%Y%m%d-%H%M%S)
 SCENARIO ?= box
 SEED ?= 0
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo test test-faults bench clean
 
 .venv/.installed: setup.py package.xml Makefile
+	# iproute2 (ip netns) for the planner-on-another-host fault test; skipped if unavailable.
+	command -v ip >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && apt-get update -qq && \
+		apt-get install -y -qq iproute2 >/dev/null; } || true
 	python3 -m venv .venv
 	$(PIP) install -q --disable-pip-version-check $(DEPS) 2>&1 | grep -v "^WARNING: Location" || true
 	$(PIP) install -q --disable-pip-version-check --no-deps -e . 2>&1 | grep -v "^WARNING: Location" || true
@@ -27,6 +30,9 @@ demo: setup
 
 test: setup
 	$(PY) -m pytest -q
+
+test-faults: setup
+	$(PY) -m pytest -q test/test_core_safety.py test/test_fault_*.py
 
 clean:
 	rm -rf .venv build install log

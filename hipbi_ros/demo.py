@@ -5,6 +5,10 @@ Starts the recorder, sim_bridge, planner and controller as separate processes
 (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a fixed ``ROS_DOMAIN_ID`` are set for every
 process), waits for the bridge's ``done`` event (or ``--duration`` seconds), stops every
 process with SIGINT (SIGKILL only after a timeout, reported), reads the bag back and writes
+the files below. Interrupted (Ctrl-C or SIGTERM to the bringup), it stops the nodes the same
+way - controller first (it brakes to rest), recorder last (it drains and closes the bag) -
+and exits 130 with a complete, readable bag; the nodes run in their own process group and
+get SIGTERM if the bringup itself dies.
 
 - ``OUT/bag/``: the rosbag2 bag (MCAP), ``OUT/logs/<node>.log``;
 - ``OUT/summary.json``: success, safety, collisions, L2D, time steps, achieved controller /
@@ -52,8 +56,30 @@ def ros_env(domain_id: Optional[int] = None) -> dict:
     return env
 
 
-def _nice(n: int):
-    return (lambda: os.nice(n)) if n else None
+def _child_setup(n: int):
+    """Run in each child before exec: its own process group (a Ctrl-C in the terminal reaches
+    only the bringup, which then stops the nodes in order), SIGTERM when the bringup dies
+    (even by SIGKILL: the recorder still closes its bag), and the nice level ``n``."""
+
+    def setup():
+        try:
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):  # not Linux: no parent-death signal
+            pass
+        if n:
+            os.nice(n)
+
+    return setup
+
+
+class _Interrupted(KeyboardInterrupt):
+    """SIGTERM to the bringup: handled like Ctrl-C (stop every node in order)."""
+
+
+def _on_sigterm(*_):
+    raise _Interrupted("SIGTERM")
 
 
 def _stop(procs: dict, timeout: float = 10.0) -> dict:
@@ -108,6 +134,10 @@ def run(scenario: str = "box", seed: int = 0, out: str = "runs/demo",
     bridge_args = ["-p", f"sim.render_file:={frame}"] if scenario.startswith("panda") else []
     procs = {}
     t_launch = time.monotonic()
+    import threading
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    old_term = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
     monitor = _Monitor()
     try:
         for name, module in NODES:
@@ -117,8 +147,8 @@ def run(scenario: str = "box", seed: int = 0, out: str = "runs/demo",
             log = open(os.path.join(out, "logs", f"{name}.log"), "w")
             procs[name] = subprocess.Popen(
                 [sys.executable, "-m", module, "--ros-args", *extra],
-                env=env, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT,
-                preexec_fn=_nice(NICE.get(name, 0)))
+                env=env, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, process_group=0,
+                preexec_fn=_child_setup(NICE.get(name, 0)))
             if name == "recorder":
                 # The recorder must be up before the others so the bag starts at "ready".
                 monitor.wait_for_node("recorder", procs, timeout=30.0)
@@ -128,7 +158,15 @@ def run(scenario: str = "box", seed: int = 0, out: str = "runs/demo",
         monitor.close()
         # The controller first (its last command is the final one), the recorder last.
         order = ["controller", "planner", "sim_bridge", "recorder"]
-        codes = _stop({n: procs[n] for n in order if n in procs})
+        try:  # a second Ctrl-C / SIGTERM must not cut the orderly stop short
+            sigint = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
+            if main_thread:
+                signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            codes = _stop({n: procs[n] for n in order if n in procs})
+        finally:
+            if main_thread:
+                signal.signal(signal.SIGINT, sigint)
+                signal.signal(signal.SIGTERM, old_term)
     wall = time.monotonic() - t_launch
     from hipbi_ros import bag
 
@@ -197,7 +235,11 @@ class _Monitor:
         from hipbi_ros.nodes import qos, topics
 
         self.rclpy = rclpy
-        rclpy.init()
+        from rclpy.signals import SignalHandlerOptions
+
+        # Plain Python signals here: Ctrl-C is a KeyboardInterrupt that run() turns into an
+        # orderly stop of the nodes (rclpy's handler would only shut this monitor down).
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node("hipbi_demo_monitor")
         self.done = False
         self.node.create_subscription(String, topics.EVENTS, self.events_callback,
@@ -246,7 +288,13 @@ def main(argv=None):
     ap.add_argument("-p", dest="overrides", action="append", default=[],
                     metavar="NAME:=VALUE", help="parameter override for every node")
     args = ap.parse_args(argv)
-    s = run(args.scenario, args.seed, args.out, args.duration, args.overrides, args.params_file)
+    try:
+        s = run(args.scenario, args.seed, args.out, args.duration, args.overrides,
+                args.params_file)
+    except KeyboardInterrupt as e:
+        print(f"interrupted ({e or 'SIGINT'}): every node stopped; the bag "
+              f"{os.path.join(args.out, 'bag')} is closed and readable", flush=True)
+        return 130
     print(json.dumps({k: s[k] for k in ("scenario", "seed", "success", "safe", "collisions",
                                         "l2d", "time_steps", "rates_hz", "latency_ms")},
                      indent=2))

@@ -31,7 +31,7 @@ from visualization_msgs.msg import MarkerArray
 from hipbi_ros.core.exceptions import HipbiError
 from hipbi_ros.nodes import conversions as conv
 from hipbi_ros.nodes import qos, topics
-from hipbi_ros.nodes.lifecycle import shutting_down
+from hipbi_ros.nodes.lifecycle import create_or_exit, init_or_exit, shutting_down
 from hipbi_ros.nodes.conversions import message_class
 from hipbi_ros.nodes.params import ScenarioParameters, time_scale
 from hipbi_ros.nodes.timing import DeadlineLoop, Meter, diagnostic_array, log_errors
@@ -222,13 +222,8 @@ class SimBridge(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    try:
-        node = SimBridge()
-    except HipbiError as e:
-        print(f"sim_bridge: refusing to start: {e}", flush=True)
-        rclpy.try_shutdown()
-        raise SystemExit(2)
+    init_or_exit("sim_bridge", args)  # rclpy's handler: SIGINT and SIGTERM end spin
+    node = create_or_exit("sim_bridge", SimBridge)
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):

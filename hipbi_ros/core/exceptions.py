@@ -89,3 +89,11 @@ def check_choice(name: str, value: str, choices) -> str:
             f"{name}: unknown value {value!r}; expected one of {', '.join(sorted(choices))}"
         )
     return value
+
+
+class LimitError(HipbiError):
+    """A measured value is outside what the robot can physically do (a sensor or sender fault)."""
+
+
+class StampError(HipbiError):
+    """A message stamp is missing (zero), from the future, or older than the last accepted one."""

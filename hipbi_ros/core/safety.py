@@ -16,18 +16,30 @@ libfranka enforces the limits of ``shared/panda-limits.md`` and rejects NaN.
   ``temperature_periods`` planner periods, or none yet) decay towards the configured RMPflow
   weights with time constant ``decay_time``; fresh ones again restore normal mode at once.
 Obstacles are never dropped when stale: the caller keeps predicting the last snapshot
-(constant velocity), which is what :class:`InputHealth` reports as ``obstacles_stale``.
+(constant velocity) up to ``obstacle_timeout`` and then holds them at those last predicted
+positions (:meth:`SafetyConfig.prediction_age`); :class:`InputHealth` reports
+``obstacles_stale``.
+
+- :func:`receiver_stamp` and :class:`StampGate`: a message's header stamp judged on the
+  receiver's clock (a zero stamp is "not received"; stamps from the future or older than the
+  last accepted sample are rejected), moved onto the receiver's local clock (steady time, or
+  sim time under ``use_sim_time``) so a stopped stream ages even if the wall clock jumps.
+- :func:`check_measured_state`: a joint state outside what the robot can do (position far
+  beyond its limits, velocity far above ``v_max``) is a sender fault and is rejected.
+- :class:`Supervisor`: the controller's per-tick rule that ties them together: the mode, the
+  temperatures to use, the policy's request or a brake, and the limiter (see its docstring).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections import Counter
+from dataclasses import dataclass, field
 from enum import Enum
-from typing import Optional
+from typing import Callable, NamedTuple, Optional
 
 import numpy as np
 
-from hipbi_ros.core.exceptions import ShapeError, check_range
+from hipbi_ros.core.exceptions import LimitError, ShapeError, StampError, check_range
 
 
 @dataclass(frozen=True)
@@ -48,11 +60,39 @@ class Limits:
     def shrunk(self, margin: float) -> "Limits":
         """Limits with ``margin`` (fraction, e.g. 0.05) kept in reserve on every bound."""
         check_range("margin", margin, 0.0, 0.5, high_open=True)
-        mid = 0.5 * (self.q_min + self.q_max)
-        half = 0.5 * (self.q_max - self.q_min) * (1.0 - margin)
-        half = np.where(np.isfinite(half), half, np.inf)
+        # An unbounded joint (planar point mass: +-inf) stays unbounded; inf - inf must not
+        # turn into NaN bounds.
+        finite = np.isfinite(self.q_min) & np.isfinite(self.q_max)
+        lo = np.where(finite, self.q_min, 0.0)
+        hi = np.where(finite, self.q_max, 0.0)
+        mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo) * (1.0 - margin)
         k = 1.0 - margin
-        return Limits(mid - half, mid + half, self.v_max * k, self.a_max * k, self.j_max * k)
+        return Limits(np.where(finite, mid - half, self.q_min),
+                      np.where(finite, mid + half, self.q_max),
+                      self.v_max * k, self.a_max * k, self.j_max * k)
+
+    @classmethod
+    def of_model(cls, model, jerk=None) -> "Limits":
+        """The limits of a :class:`~hipbi_ros.core.models.base.RobotModel` (model units).
+
+        Args:
+            model: gives q_min, q_max, v_max, a_max (n,).
+            jerk: jerk limit, scalar or (n,) [unit / time unit^3]; None or 0: the model's own
+                (``model.j_max`` if it has one; the Panda: the official ``DDDQ_MAX``);
+                otherwise no jerk limit (inf).
+        """
+        n = int(model.dof)
+        if jerk is None or np.all(np.asarray(jerk) == 0):
+            jerk = getattr(model, "j_max", None)
+            if jerk is None:
+                from hipbi_ros.core.models import panda  # constants only, no pinocchio
+
+                jerk = panda.DDDQ_MAX if isinstance(model, panda.PandaModel) else np.inf
+        j = np.broadcast_to(np.asarray(jerk, float), (n,)).copy()
+        if np.any(j <= 0) or np.any(np.isnan(j)):
+            raise ShapeError(f"jerk: expected positive limits, got {j.tolist()}")
+        return cls(*(np.broadcast_to(np.asarray(v, float), (n,)).copy() for v in (
+            model.q_min, model.q_max, model.v_max, model.a_max)), j)
 
 
 @dataclass
@@ -79,9 +119,12 @@ class CommandLimiter:
 
         Returns:
             (n,) acceleration; integrating it over dt keeps position, velocity and acceleration
-            within the (shrunk) limits and its change within ``j_max * dt``, unless braking
-            for a position or velocity limit needs more than the jerk limit allows (safety
-            first).
+            within the (shrunk) limits and its change within ``j_max * dt``. The velocity
+            limit is approached so the acceleration can still ramp down to zero at the jerk
+            limit (no jerk needed to stop at it); a velocity already inside the margin band
+            (a measured state above the shrunk limit) is brought back within the jerk limit.
+            Only the hard velocity limit and the position limits override the jerk limit
+            (safety first).
         """
         lim = self.lim
         q, qd, a_prev, a_req = (np.asarray(x, dtype=float) for x in (q, qd, a_prev, a_req))
@@ -95,8 +138,15 @@ class CommandLimiter:
         a = np.clip(a_req, lo, hi)
         # Acceleration.
         a = np.clip(a, -lim.a_max, lim.a_max)
-        # Velocity after this step within v_max (overrides jerk: braking must happen).
-        a = np.clip(a, (-lim.v_max - qd) / dt, (lim.v_max - qd) / dt)
+        # Velocity (shrunk limit): qd + a dt + a^2 / (2 j) <= v_max, i.e. after this step the
+        # acceleration can still ramp to zero at the jerk limit before reaching v_max; then
+        # the jerk limit again, so a velocity in the margin band comes back smoothly.
+        a = np.clip(a, -_ramp(lim.v_max + qd, lim.j_max, dt),
+                    _ramp(lim.v_max - qd, lim.j_max, dt))
+        a = np.clip(a, lo, hi)
+        # Hard velocity limit after this step (overrides jerk: braking must happen).
+        hard = self.limits.v_max
+        a = np.clip(a, (-hard - qd) / dt, (hard - qd) / dt)
         # Position: the velocity after the step must still allow stopping before the limit
         # with the available deceleration (v^2 <= 2 a_max d), d measured after the step.
         qn = q + dt * (qd + dt * a)
@@ -106,15 +156,31 @@ class CommandLimiter:
         return np.clip(a, -self.limits.a_max, self.limits.a_max)
 
 
+def _ramp(gap, j_max, dt: float):
+    """Largest a with ``a dt + a^2 / (2 j_max) <= gap`` (velocity headroom ``gap``), (n,);
+    ``gap / dt`` without a jerk limit or when there is no headroom left."""
+    gap = np.asarray(gap, float)
+    jdt = j_max * dt
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        a = 2.0 * j_max * gap / (jdt + np.sqrt(jdt * jdt + 2.0 * j_max * np.maximum(gap, 0.0)))
+    return np.where(np.isfinite(j_max) & (gap > 0), a, gap / dt)
+
+
 def brake_acceleration(qd, a_prev, lim: Limits, dt: float):
     """Acceleration that brings ``qd`` to rest smoothly within acceleration and jerk limits.
 
-    The jerk-limited time-optimal stop: decelerate at ``min(a_max, sqrt(2 j_max |qd|))`` (the
-    square-root law ramps the deceleration down to zero exactly as the velocity reaches zero),
-    moving from ``a_prev`` by at most ``j_max dt``; the last step lands on zero velocity.
+    The jerk-limited time-optimal stop: decelerate at ``min(a_max, a_r)`` with ``a_r`` the
+    deceleration that a ramp down to zero at ``j_max`` (in steps of ``j_max dt``) ends on
+    exactly as the velocity does, ``a_r^2 / (2 j_max) + a_r dt / 2 = |qd|`` (the discrete
+    square-root law: no crossing through zero), moving from ``a_prev`` by at most
+    ``j_max dt``; the last step lands on zero velocity.
     """
     qd = np.asarray(qd, float)
-    mag = np.minimum(lim.a_max, np.sqrt(2.0 * lim.j_max * np.abs(qd)))
+    v = np.abs(qd)
+    # Stable root of a^2 / (2 j) + a dt / 2 - v = 0 (j = inf: 2 v / dt; v = 0: 0).
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ramp = 2.0 * v / (0.5 * dt + np.sqrt(0.25 * dt * dt + 2.0 * v / lim.j_max))
+    mag = np.where(v == 0, 0.0, np.minimum(lim.a_max, ramp))
     target = -np.sign(qd) * mag
     lo, hi = a_prev - lim.j_max * dt, a_prev + lim.j_max * dt
     a = np.clip(target, lo, hi)
@@ -130,6 +196,7 @@ class Mode(str, Enum):
     NORMAL = "normal"  # fresh state and fresh temperatures
     DEGRADED = "degraded"  # fresh state, planner lost: fallback temperatures
     BRAKING = "braking"  # stale state: bring the arm to rest
+    STOPPING = "stopping"  # shutdown requested (SIGINT / SIGTERM): brake to rest, then exit
 
 
 @dataclass(frozen=True)
@@ -143,6 +210,8 @@ class SafetyConfig:
         obstacle_timeout: obstacles older than this are reported stale (still used) [s].
         decay_time: time constant of the decay towards the fallback weights [s].
         margin: share of every joint limit kept in reserve.
+        clock_tolerance: stamps further than this ahead of the receiver's clock are
+            rejected (clock offset between hosts allowed) [s].
     """
 
     state_timeout: float = 0.05
@@ -151,6 +220,7 @@ class SafetyConfig:
     obstacle_timeout: float = 0.5
     decay_time: float = 0.5
     margin: float = 0.02
+    clock_tolerance: float = 0.5
 
     def __post_init__(self):
         check_range("state_timeout", self.state_timeout, 0.0, low_open=True)
@@ -159,6 +229,18 @@ class SafetyConfig:
         check_range("obstacle_timeout", self.obstacle_timeout, 0.0, low_open=True)
         check_range("decay_time", self.decay_time, 0.0, low_open=True)
         check_range("margin", self.margin, 0.0, 0.5, high_open=True)
+        check_range("clock_tolerance", self.clock_tolerance, 0.0)
+
+    @property
+    def temperature_timeout(self) -> float:
+        """Temperatures older than this are stale [s]."""
+        return self.temperature_periods * self.planner_period
+
+    def prediction_age(self, age_s: float) -> float:
+        """How far [s] to predict a world snapshot of age ``age_s``: up to
+        ``obstacle_timeout``, then held there (stale obstacles stay at their last predicted
+        positions instead of drifting on at constant velocity or vanishing)."""
+        return float(min(max(age_s, 0.0), self.obstacle_timeout))
 
 
 def age(now: float, stamp: Optional[float]) -> float:
@@ -231,3 +313,197 @@ class TemperatureFallback:
         w = float(np.exp(-(a - stale_after) / c.decay_time))
         b = w * self.last + (1.0 - w) * self.fallback
         return b / b.sum(), True
+
+
+def receiver_stamp(header: float, ros_now: float, local_now: float) -> Optional[float]:
+    """A message's header stamp moved onto the receiver's local clock [s].
+
+    Args:
+        header: the header stamp [s] on the ROS clock of the sender (0: never stamped).
+        ros_now: the receiver's ROS clock at arrival [s] (the stamps' time base).
+        local_now: the receiver's local clock at arrival [s] (steady time; sim time under
+            ``use_sim_time``, then the same as ``ros_now``).
+
+    Returns:
+        ``local_now - max(0, ros_now - header)``: a message that was already late when it
+        arrived ages from when it was sent; a stamp ahead of the receiver's clock (clock offset)
+        ages from its arrival. None for a zero stamp.
+    """
+    if not header:
+        return None
+    return local_now - max(0.0, ros_now - header)
+
+
+@dataclass
+class StampGate:
+    """Header stamps of one input, accepted in order (see :meth:`check`).
+
+    Args:
+        topic: named in the error messages.
+        tolerance: how far [s] a stamp may be ahead of the receiver's clock.
+    """
+
+    topic: str
+    tolerance: float = 0.5
+    last: Optional[float] = None
+
+    def check(self, stamp: float, now: float) -> None:
+        """Accept ``stamp`` [s] at receiver time ``now`` [s] or raise :class:`StampError`.
+
+        Rejected: a zero stamp ("not stamped": its age cannot be judged), a stamp more than
+        ``tolerance`` ahead of ``now``, a stamp older than the last accepted one (a replayed or
+        reordered sample must never replace the newest). A receiver clock that went back below
+        the last accepted stamp (a restarted simulation under ``use_sim_time``) resets the gate.
+        """
+        if not stamp:
+            raise StampError(f"{self.topic}.header.stamp: expected a non-zero stamp, got 0")
+        if self.last is not None and now < self.last - self.tolerance:
+            self.last = None
+        if stamp > now + self.tolerance:
+            raise StampError(
+                f"{self.topic}.header.stamp: expected at most {self.tolerance:g} s ahead of "
+                f"the receiver's clock, got {stamp - now:.3g} s ahead")
+        if self.last is not None and stamp < self.last:
+            raise StampError(
+                f"{self.topic}.header.stamp: expected >= the last accepted stamp, got "
+                f"{self.last - stamp:.3g} s older")
+        self.last = stamp
+
+
+def check_measured_state(topic: str, q, qd, limits: Limits, velocity_tolerance: float = 0.5,
+                         position_tolerance: float = 0.1) -> None:
+    """Raise :class:`LimitError` unless a measured state is physically possible.
+
+    Args:
+        topic: named in the message.
+        q, qd: (n,) position and velocity in model units.
+        limits: the robot's hard limits.
+        velocity_tolerance: share above ``v_max`` a measurement may show (sensor noise).
+        position_tolerance: distance beyond finite position limits a measurement may show.
+    """
+    q, qd = np.asarray(q, float), np.asarray(qd, float)
+    vmax = limits.v_max * (1.0 + velocity_tolerance)
+    if np.any(np.abs(qd) > vmax):
+        j = int(np.argmax(np.abs(qd) / vmax))
+        raise LimitError(f"{topic}.velocity[{j}]: expected |v| <= {vmax[j]:.4g} (1 + "
+                         f"{velocity_tolerance:g}) v_max, got {qd[j]:.4g}")
+    lo, hi = limits.q_min - position_tolerance, limits.q_max + position_tolerance
+    if np.any(q < lo) or np.any(q > hi):
+        j = int(np.argmax((q < lo) | (q > hi)))
+        raise LimitError(f"{topic}.position[{j}]: expected a value in [{lo[j]:.4g}, "
+                         f"{hi[j]:.4g}], got {q[j]:.4g}")
+
+
+class Decision(NamedTuple):
+    """What :meth:`Supervisor.step` decided for one tick.
+
+    Attributes:
+        mode: the controller mode of this tick.
+        a: (n,) limited acceleration to integrate [model units].
+        beta: (E,) temperatures used, or None when braking.
+        reason: why the policy's request was replaced by a brake ('' if it was not).
+        changed: the mode differs from the previous tick's.
+    """
+
+    mode: Mode
+    a: np.ndarray
+    beta: Optional[np.ndarray]
+    reason: str
+    changed: bool
+
+
+@dataclass
+class Supervisor:
+    """The controller's fail-safe rule for one tick, in synthetic time (no clock, no ROS).
+
+    Per tick (:meth:`step`): the mode from the input ages (:class:`InputHealth`); in NORMAL /
+    DEGRADED the policy is asked for an acceleration with the temperatures of
+    :class:`TemperatureFallback`; a policy that raises or returns non-finite values, and the
+    modes BRAKING / STOPPING / WAITING, get :func:`brake_acceleration` instead; whatever it is
+    goes through the :class:`CommandLimiter`. Counts of mode entries and replaced requests are
+    kept for /diagnostics.
+
+    Args:
+        limits: the hard limits (model units); config: timeouts and margin.
+        fallback_weights: (E,) RMPflow weights (the fallback temperatures).
+    """
+
+    limits: Limits
+    config: SafetyConfig
+    fallback_weights: np.ndarray
+    entered: Counter = field(default_factory=Counter)
+    replaced: Counter = field(default_factory=Counter)
+
+    def __post_init__(self):
+        self.health = InputHealth(self.config)
+        self.fallback = TemperatureFallback(self.fallback_weights, self.config)
+        self.limiter = CommandLimiter(self.limits, self.config.margin)
+        self.a_prev = np.zeros_like(self.limits.a_max, dtype=float)
+        self.stopping = False
+        self.current: Optional[Mode] = None
+        self.since: Optional[float] = None
+
+    def state(self, stamp: Optional[float]) -> None:
+        """A joint state with local stamp ``stamp`` [s] was accepted."""
+        self.health.state_stamp = stamp
+
+    def temperatures(self, beta, stamp: Optional[float]) -> None:
+        """Temperatures (E,) on the simplex with local stamp ``stamp`` [s] were accepted."""
+        self.health.temperature_stamp = stamp
+        self.fallback.update(beta, stamp)
+
+    def obstacles(self, stamp: Optional[float]) -> None:
+        self.health.obstacle_stamp = stamp
+
+    def stop(self) -> None:
+        """Shutdown requested: from now on brake to rest (mode STOPPING)."""
+        self.stopping = True
+
+    def mode(self, now: float) -> Mode:
+        m = self.health.mode(now)
+        return Mode.STOPPING if self.stopping and m is not Mode.WAITING else m
+
+    def at_rest(self, qd, rel: float = 1e-9) -> bool:
+        """Velocity (n,) below ``rel`` v_max on every joint and no acceleration commanded."""
+        qd = np.asarray(qd, float).reshape(-1)
+        vmax = np.where(np.isfinite(self.limits.v_max), self.limits.v_max, 1.0)
+        return bool(np.all(np.abs(qd) <= rel * vmax)
+                    and np.all(np.abs(self.a_prev) <= rel * self.limits.a_max))
+
+    def step(self, now: float, q, qd, dt: float,
+             policy: Callable[[np.ndarray], np.ndarray]) -> Decision:
+        """One tick.
+
+        Args:
+            now: the receiver's local clock [s] (same clock as the stamps).
+            q, qd: (n,) state the command starts from (the controller's reference).
+            dt: tick [model time units].
+            policy: beta (E,) -> requested acceleration (n,); only called in NORMAL /
+                DEGRADED. If it raises or returns non-finite values, the tick brakes.
+        """
+        q, qd = np.asarray(q, float).reshape(-1), np.asarray(qd, float).reshape(-1)
+        mode = self.mode(now)
+        changed = mode is not self.current
+        if changed:
+            self.current, self.since = mode, now
+            self.entered[mode.value] += 1
+        beta, reason, a_req = None, "", None
+        if mode in (Mode.NORMAL, Mode.DEGRADED):
+            beta, _ = self.fallback.beta(now)
+            try:
+                a_req = np.asarray(policy(beta), float).reshape(q.shape)
+            except Exception as e:  # noqa: BLE001 - a failing policy must brake, not stop
+                reason = f"policy failed ({type(e).__name__}: {e})"
+            if a_req is not None and not np.all(np.isfinite(a_req)):
+                a_req, reason = None, "policy returned non-finite acceleration"
+            if a_req is None:
+                self.replaced["policy_failed" if "failed" in reason else "non_finite"] += 1
+        if a_req is None:
+            a_req = brake_acceleration(qd, self.a_prev, self.limiter.lim, dt)
+        a = self.limiter.limit(q, qd, self.a_prev, a_req, dt)
+        self.a_prev = a
+        return Decision(mode, a, beta, reason, changed)
+
+    def applied(self, a) -> None:
+        """The acceleration (n,) actually integrated (after the model's own clipping)."""
+        self.a_prev = np.asarray(a, float).reshape(self.a_prev.shape).copy()

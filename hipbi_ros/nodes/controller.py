@@ -1,36 +1,62 @@
-"""Controller node (fast loop): the blended RMP action at a fixed rate.
+"""Controller node (fast loop): the blended RMP action at a fixed rate, behind the fail-safe rules.
 
 At every tick (``controller.rate``, absolute-deadline pacing) it takes the latest joint state,
-the world predicted to now and the latest temperatures, computes the blended action
-``a = policy.action(q, qd, ctx, beta)`` (paper Eq. 1) and integrates it one tick into a
-reference ``(q, qd)`` within the model limits. Between joint-state messages the reference is
-propagated by the model; a new joint state resets it. Publishes the reference (positions,
-velocities, accelerations) on ``/hipbi/reference`` and the velocity or position command on
-``controller.command_topic`` (``std_msgs/Float64MultiArray``, joint order of the model) for
-ros2_control's forward command controllers. Before the first plan it uses the normalised
-``rmpflow.weights``.
+the world predicted to now and the latest temperatures, and asks
+:class:`~hipbi_ros.core.safety.Supervisor` for the command: the blended action
+``a = policy.action(q, qd, ctx, beta)`` (paper Eq. 1) in NORMAL mode, with fallback
+temperatures (the last good ones decaying to ``rmpflow.weights``) in DEGRADED mode, a smooth
+jerk-limited brake in BRAKING / STOPPING mode (or when the policy fails or returns non-finite
+values), always through the :class:`~hipbi_ros.core.safety.CommandLimiter` (position,
+velocity, acceleration and jerk limits with ``controller.limit_margin``). The result is
+integrated one tick into a reference ``(q, qd)``. Between joint-state messages the reference
+is propagated by the model; a new, fresh joint state resets it. Publishes the reference
+(positions, velocities, accelerations) on ``/hipbi/reference`` and the velocity or position
+command on ``controller.command_topic`` (``std_msgs/Float64MultiArray``, joint order of the
+model) for ros2_control's forward command controllers.
+
+Modes (on ``/diagnostics`` with counts, and logged when they change; input ages are judged
+on the receiver's clock: steady time, or sim time under ``use_sim_time``):
+
+- WAITING: no joint state or goal yet; nothing is published (the robot holds itself).
+- NORMAL: fresh joint state (younger than ``controller.state_timeout``) and temperatures
+  (younger than ``controller.temperature_periods`` planner periods).
+- DEGRADED: temperatures stale or the planner gone; fallback temperatures; recovers with the
+  first fresh plan.
+- BRAKING: joint state stale; the reference brakes to rest and holds; resumes on fresh state.
+- STOPPING: SIGINT / SIGTERM: the reference brakes to rest (at most
+  ``controller.stop_timeout``), then a final command with zero velocity (velocity mode) or the
+  reached position (position mode) is published and the node exits 0.
+
+Stale obstacles are never dropped: they are held at their last predicted positions.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import ExternalShutdownException
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory
 
 from hipbi_ros.core.exceptions import HipbiError
+from hipbi_ros.core.safety import Limits, Mode, Supervisor
 from hipbi_ros.nodes import conversions as conv
 from hipbi_ros.nodes import qos, topics
-from hipbi_ros.nodes.lifecycle import shutting_down
 from hipbi_ros.nodes.inputs import WorldInputs, workspace_dim
-from hipbi_ros.nodes.params import ScenarioParameters, floor_height, time_scale
-from hipbi_ros.nodes.timing import DeadlineLoop, Meter, diagnostic_array, log_errors
+from hipbi_ros.nodes.lifecycle import create_or_exit, init_or_exit, install_stop_handlers
+from hipbi_ros.nodes.params import ScenarioParameters, floor_height, safety_config, time_scale
+from hipbi_ros.nodes.timing import DeadlineLoop, Meter, age_ms, diagnostic_array, log_errors
+
+LEVEL = {Mode.NORMAL: DiagnosticStatus.OK, Mode.DEGRADED: DiagnosticStatus.WARN,
+         Mode.WAITING: DiagnosticStatus.WARN, Mode.STOPPING: DiagnosticStatus.WARN,
+         Mode.BRAKING: DiagnosticStatus.ERROR}
 
 
 class Controller(Node):
@@ -41,12 +67,15 @@ class Controller(Node):
         self.params = ScenarioParameters(self, on_change=self.configure)
         self.meter = Meter(2000)
         self.latency = Meter(500)
+        self.lock = threading.RLock()
+        self.supervisor = None
+        self.stop_requested = 0.0  # monotonic time of the stop request (0: none)
+        self.stopped = threading.Event()
         self.configure(self.params.scenario)
         p = self.params
         self.inputs = WorldInputs(self, self.model.joint_names, self.dim, self.ts,
-                                  floor_height(p.values))
+                                  floor_height(p.values), self.limits, self.safety)
         self.temperatures = None
-        self.rejected_temperatures = 0
         self.create_subscription(JointState, topics.TEMPERATURES, self.temperatures_callback,
                                  qos.PLAN_SUB,
                                  event_callbacks=qos.event_callbacks(self, topics.TEMPERATURES))
@@ -68,69 +97,160 @@ class Controller(Node):
         self.get_logger().info(
             f"controller: {p['scenario']} at {p['controller.rate']:g} Hz, "
             f"{p['controller.command_mode']} commands on {self.command_topic}, "
-            f"experts {self.policy.names}")
+            f"experts {self.policy.names}; state timeout {self.safety.state_timeout:g} s, "
+            f"temperatures stale after {self.safety.temperature_timeout:g} s")
 
     def configure(self, scenario) -> None:
         """(Re)build from the validated scenario (start and accepted live changes)."""
-        self.policy = scenario.policy
-        self.model = scenario.policy.model
-        self.dim = workspace_dim(self.model)
-        self.ts = time_scale(self.params.values)
-        w = np.asarray(scenario.rmpflow_weights, float)
-        self.fallback_beta = w / w.sum()
-        self.mode = self.params["controller.command_mode"]
-        self.dt = 1.0 / self.params["controller.rate"]
-        if hasattr(self, "loop"):
-            self.loop.set_rate(self.params["controller.rate"])
-            self.inputs.time_scale = self.ts
+        with self.lock:
+            self.policy = scenario.policy
+            self.model = scenario.policy.model
+            self.dim = workspace_dim(self.model)
+            self.ts = time_scale(self.params.values)
+            self.mode = self.params["controller.command_mode"]
+            self.dt = 1.0 / self.params["controller.rate"]
+            self.safety = safety_config(self.params.values)
+            jerk = float(self.params["controller.jerk_limit"]) or None
+            self.limits = Limits.of_model(self.model, jerk)
+            old = self.supervisor
+            self.supervisor = Supervisor(self.limits, self.safety, scenario.rmpflow_weights)
+            if old is not None:  # keep what was received and the last command
+                new = self.supervisor
+                new.health.state_stamp = old.health.state_stamp
+                new.health.obstacle_stamp = old.health.obstacle_stamp
+                if old.fallback.last is not None and old.fallback.last.shape == (
+                        len(self.policy.names),):
+                    new.temperatures(old.fallback.last, old.fallback.last_stamp)
+                new.entered, new.replaced, new.a_prev = old.entered, old.replaced, old.a_prev
+                new.stopping = old.stopping
+            if hasattr(self, "loop"):
+                self.loop.set_rate(self.params["controller.rate"])
+                self.inputs.time_scale = self.ts
+                self.inputs.limits = self.limits
+                self.inputs.config = self.safety
+
+    # ------------------------------------------------------------------ inputs
 
     def temperatures_callback(self, msg: JointState) -> None:
         try:
-            self.temperatures = conv.temperatures_from_msg(msg, self.policy.names)
+            t = conv.temperatures_from_msg(msg, self.policy.names)
+            local = self.inputs.accept_stamp("temperatures", t.stamp_ns)
         except HipbiError as e:
-            self.rejected_temperatures += 1
-            self.get_logger().warning(f"{topics.TEMPERATURES}: rejected message: {e}",
-                                      throttle_duration_sec=2.0)
+            self.inputs.reject(topics.TEMPERATURES, e)
+            return
+        self.temperatures = t
+        self.supervisor.temperatures(t.beta, local)
+
+    # ------------------------------------------------------------------ loop
+
+    def request_stop(self) -> None:
+        """SIGINT / SIGTERM: brake to rest, then the final command (see module docstring)."""
+        if self.stop_requested:  # a second signal: stop now
+            self.finish_stop()
+            return
+        self.stop_requested = time.monotonic()
+        self.get_logger().info("stop requested: braking to rest")
 
     def tick(self) -> None:
-        if not self.inputs.ready():
+        if self.stopped.is_set():
+            return
+        with self.lock:
+            self._tick()
+
+    def _tick(self) -> None:
+        inputs, sup = self.inputs, self.supervisor
+        if self.stop_requested and not sup.stopping:
+            sup.stop()
+        if not inputs.ready():
+            if sup.stopping:
+                self.finish_stop()
             return
         t0 = time.perf_counter()
-        now = self.get_clock().now().nanoseconds
-        inputs = self.inputs
-        if inputs.state_count != self.ref_state_count or self.ref is None:
+        now = inputs.local_now()
+        sup.state(inputs.local["state"])
+        sup.obstacles(inputs.obstacle_stamp())
+        mode = sup.mode(now)
+        fresh = False
+        if self.ref is None or (inputs.state_count != self.ref_state_count
+                                and mode in (Mode.NORMAL, Mode.DEGRADED)):
             fresh = True
             self.ref_state_count = inputs.state_count
             self.ref = inputs.model_state()
             state_stamp = inputs.state.stamp_ns
-        else:
-            fresh = False
         q, qd = self.ref
-        beta = self.fallback_beta if self.temperatures is None else self.temperatures.beta
-        ctx = inputs.context(now)
-        try:
-            a = self.policy.action(q, qd, ctx, beta)
-        except HipbiError as e:
-            self.get_logger().error(f"policy: {e}", throttle_duration_sec=2.0)
-            return
-        q_n, qd_n, a = self.model.integrate(q, qd, a, self.dt * self.ts)
+        ros_now = self.get_clock().now().nanoseconds
+        dt = self.dt * self.ts
+
+        def policy(beta):
+            return self.policy.action(q, qd, inputs.context(ros_now), beta)[0]
+
+        d = sup.step(now, q[0], qd[0], dt, policy)
+        q_n, qd_n, a = self.model.integrate(q, qd, d.a[None], dt)
+        sup.applied(a[0])
         self.ref = (q_n, qd_n)
+        self.publish(q_n[0], qd_n[0], a[0], ros_now)
+        if d.reason:
+            self.get_logger().error(f"{d.reason}: braking", throttle_duration_sec=2.0)
+        if d.changed:
+            # rclpy: one severity per call site. Braking / stopping always logged; the
+            # planner-driven changes throttled (a planner slower than planner.rate flaps).
+            if d.mode in (Mode.BRAKING, Mode.STOPPING):
+                self.get_logger().warning(f"mode: {d.mode.value}")
+            elif d.mode is Mode.NORMAL:
+                self.get_logger().info("mode: normal", throttle_duration_sec=1.0)
+            else:
+                self.get_logger().warning(f"mode: {d.mode.value}", throttle_duration_sec=1.0)
+            self.diagnostics_callback()
+        if fresh and state_stamp:
+            self.latency.tick((ros_now - state_stamp) / 1e9)
+        self.meter.tick(time.perf_counter() - t0)
+        if sup.stopping:
+            timeout = float(self.params["controller.stop_timeout"])
+            if sup.at_rest(qd_n[0]) or time.monotonic() - self.stop_requested > timeout:
+                self.finish_stop()
+
+    def publish(self, q, qd, a, stamp: int) -> None:
+        """Reference (model units -> per second) and command of one tick."""
         ts = self.ts
-        stamp = now
         self.reference_pub.publish(conv.reference_msg(
-            self.model.joint_names, q_n[0], qd_n[0] * ts, a[0] * ts * ts, stamp, self.dt))
+            self.model.joint_names, q, qd * ts, a * ts * ts, stamp, self.dt))
         cmd = Float64MultiArray()
         cmd.layout.dim = [MultiArrayDimension(
             label=",".join(self.model.joint_names), size=self.model.dof, stride=self.model.dof)]
-        cmd.data = [float(v) for v in (qd_n[0] * ts if self.mode == "velocity" else q_n[0])]
+        cmd.data = [float(v) for v in (qd * ts if self.mode == "velocity" else q)]
         self.command_pub.publish(cmd)
-        if fresh and state_stamp:
-            self.latency.tick((stamp - state_stamp) / 1e9)
-        self.meter.tick(time.perf_counter() - t0)
+
+    def finish_stop(self) -> None:
+        """The last command: zero velocity (velocity mode) or the reached position."""
+        with self.lock:
+            if self.stopped.is_set():
+                return
+            self.stopped.set()
+            if self.context.ok():
+                self._final_command()
+
+    def _final_command(self) -> None:
+        n = self.model.dof
+        if self.ref is not None:
+            q = self.ref[0][0]
+            self.ref = (self.ref[0], np.zeros((1, n)))
+            self.publish(q, np.zeros(n), np.zeros(n), self.get_clock().now().nanoseconds)
+        elif self.mode == "velocity":
+            cmd = Float64MultiArray()
+            cmd.data = [0.0] * n
+            self.command_pub.publish(cmd)
+        self.get_logger().info("stopped: final command published (zero velocity)")
+
+    # ------------------------------------------------------------------ reporting
 
     def diagnostics_callback(self) -> None:
         now = self.get_clock().now()
+        sup, inputs = self.supervisor, self.inputs
+        local = inputs.local_now()
+        mode = sup.current or Mode.WAITING
         values = {
+            "mode": mode.value,
+            "mode_age_s": 0.0 if sup.since is None else local - sup.since,
             "rate_hz": self.meter.rate(),
             "target_rate_hz": float(self.params["controller.rate"]),
             "ticks": self.meter.count,
@@ -141,14 +261,17 @@ class Controller(Node):
             "state_to_command_ms_p99": self.latency.percentile_ms(99),
             "temperatures_age_ms": (
                 float("inf") if self.temperatures is None
-                else (now.nanoseconds - self.temperatures.stamp_ns) / 1e6),
-            "rejected.temperatures": self.rejected_temperatures,
-            "using_planner": self.temperatures is not None,
+                else age_ms(now.nanoseconds, self.temperatures.stamp_ns)),
+            "using_planner": mode is Mode.NORMAL,
+            "obstacles_stale": bool(sup.health.obstacles_stale(local)),
         }
-        values.update(self.inputs.ages_ms(now.nanoseconds))
-        values.update(self.inputs.rejected_values())
+        values.update({f"entered.{k}": v for k, v in sorted(sup.entered.items())})
+        values.update({f"replaced.{k}": v for k, v in sorted(sup.replaced.items())})
+        values.update(inputs.ages_ms(now.nanoseconds))
+        values.update(inputs.rejected_values())
         self.diag_pub.publish(diagnostic_array(
-            "hipbi_ros: controller", self.get_name(), values, now.to_msg()))
+            "hipbi_ros: controller", self.get_name(), values, now.to_msg(),
+            level=LEVEL[mode], message=mode.value))
 
     def destroy_node(self):
         if hasattr(self, "loop"):
@@ -157,21 +280,25 @@ class Controller(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
+    # Own SIGINT / SIGTERM handling: the controller must still publish while it brakes to
+    # rest; rclpy's default handler would invalidate the context at once.
+    init_or_exit("controller", args, signal_handler_options=SignalHandlerOptions.NO)
+    node = create_or_exit("controller", Controller)
+    install_stop_handlers(node.request_stop)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    grace = float(node.params["controller.stop_timeout"]) + 1.0
     try:
-        node = Controller()
-    except HipbiError as e:
-        print(f"controller: refusing to start: {e}", flush=True)
-        rclpy.try_shutdown()
-        raise SystemExit(2)
-    try:
-        rclpy.spin(node)
+        while rclpy.ok() and not node.stopped.is_set():
+            executor.spin_once(timeout_sec=0.05)
+            if node.stop_requested and time.monotonic() - node.stop_requested > grace:
+                node.finish_stop()  # the loop thread did not get there: stop from here
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RuntimeError:
-        if not shutting_down():  # rclpy's take_message can fail mid-SIGINT: a clean stop
-            raise
     finally:
+        if not node.stopped.is_set():
+            node.finish_stop()
+        time.sleep(0.05)  # let DDS hand the final command to the transport
         node.destroy_node()
         rclpy.try_shutdown()
 

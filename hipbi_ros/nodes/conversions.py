@@ -81,6 +81,8 @@ def joint_state_from_msg(msg: JointState, joint_names: Sequence[str]) -> JointSa
             f"joint_states: expected position and velocity of len(name)={len(name)}, got "
             f"{len(msg.position)} and {len(msg.velocity)}"
         )
+    if len(set(name)) != len(name):
+        raise UnknownNameError(f"joint_states.name: expected unique joint names, got {name}")
     index = {n: i for i, n in enumerate(name)}
     missing = [j for j in joint_names if j not in index]
     if missing:

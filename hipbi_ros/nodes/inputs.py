@@ -1,13 +1,19 @@
 """Subscriptions shared by the controller and the planner: joint state and world snapshot.
 
-Each callback validates its message (:mod:`hipbi_ros.nodes.conversions`); a rejected message
-is counted, logged (throttled) and dropped, so only checked values reach the core. The latest
-accepted sample of each input is kept with its header stamp; :meth:`WorldInputs.context`
-predicts the world to "now" under the constant-velocity model.
+Each callback validates its message (:mod:`hipbi_ros.nodes.conversions`; stamps with
+:class:`~hipbi_ros.core.safety.StampGate`; joint states also against the robot's limits with
+:func:`~hipbi_ros.core.safety.check_measured_state`); a rejected message is counted, logged
+(throttled) and dropped, so only checked values reach the core. The latest accepted sample of
+each input is kept with its header stamp and its stamp on the receiver's local clock
+(:func:`~hipbi_ros.core.safety.receiver_stamp`: steady time, or sim time under
+``use_sim_time``), which the fail-safe rules judge. :meth:`WorldInputs.context` predicts the
+world to "now" under the constant-velocity model, at most ``obstacle_timeout`` ahead (stale
+obstacles stay at their last predicted positions; never dropped).
 """
 
 from __future__ import annotations
 
+import time
 from collections import Counter
 from typing import Optional
 
@@ -15,6 +21,8 @@ import numpy as np
 from sensor_msgs.msg import JointState, PointCloud2
 
 from hipbi_ros.core.exceptions import HipbiError
+from hipbi_ros.core.safety import Limits, SafetyConfig, StampGate, check_measured_state
+from hipbi_ros.core.safety import receiver_stamp
 from hipbi_ros.core.types import Context
 from hipbi_ros.nodes import conversions as conv
 from hipbi_ros.nodes import qos, topics
@@ -29,22 +37,36 @@ class WorldInputs:
         dim: workspace dimension d (2 planar, 3 Panda).
         time_scale: model time units per second.
         floor_height: Context.floor_height (scenario parameter), or None.
+        limits: the robot's hard limits (model units) for the joint-state plausibility check;
+            None: no check.
+        config: clock tolerance and obstacle timeout (defaults of SafetyConfig if None).
     """
 
     def __init__(self, node, joint_names, dim: int, time_scale: float,
-                 floor_height: Optional[float] = None):
+                 floor_height: Optional[float] = None, limits: Optional[Limits] = None,
+                 config: Optional[SafetyConfig] = None):
         self.node = node
         self.joint_names = list(joint_names)
         self.dim = dim
         self.time_scale = time_scale
         self.floor_height = floor_height
+        self.limits = limits
+        self.config = config or SafetyConfig()
         self.state: Optional[conv.JointSample] = None
         self.state_count = 0
         self.goal = None
         self.spheres = None
         self.boxes = None
         self.stamps = {"goal": 0, "spheres": 0, "boxes": 0}
+        # Stamps on the receiver's local clock [s] (None: not received yet).
+        self.local = {"state": None, "goal": None, "spheres": None, "boxes": None}
+        tol = self.config.clock_tolerance
+        self.gates = {k: StampGate(t, tol) for k, t in (
+            ("state", topics.JOINT_STATES), ("goal", topics.GOAL), ("spheres", topics.SPHERES),
+            ("boxes", topics.BOXES), ("temperatures", topics.TEMPERATURES))}
+        self.sim_time = bool(node.get_parameter("use_sim_time").value)
         self.rejected = Counter()
+        self.last_rejection = {}
         self._cache_key, self._cache = None, None
         sub = node.create_subscription
         self._subs = [
@@ -58,15 +80,33 @@ class WorldInputs:
                 event_callbacks=qos.event_callbacks(node, topics.BOXES)),
         ]
 
+    def local_now(self) -> float:
+        """The receiver's local clock [s]: steady time, or the node's sim time."""
+        if self.sim_time:
+            return self.node.get_clock().now().nanoseconds / 1e9
+        return time.monotonic()
+
     def reject(self, topic: str, err: Exception) -> None:
         self.rejected[topic] += 1
+        self.last_rejection[topic] = str(err)[:160]
         self.node.get_logger().warning(
             f"{topic}: rejected message ({self.rejected[topic]} so far): {err}",
             throttle_duration_sec=2.0)
 
+    def accept_stamp(self, key: str, stamp_ns: int) -> float:
+        """Check a header stamp (raises StampError); return it on the local clock [s]."""
+        ros_now = self.node.get_clock().now().nanoseconds / 1e9
+        self.gates[key].check(stamp_ns / 1e9, ros_now)
+        return receiver_stamp(stamp_ns / 1e9, ros_now, self.local_now())
+
     def joint_state_callback(self, msg: JointState) -> None:
         try:
-            self.state = conv.joint_state_from_msg(msg, self.joint_names)
+            s = conv.joint_state_from_msg(msg, self.joint_names)
+            if self.limits is not None:
+                check_measured_state(topics.JOINT_STATES, s.q, s.qd / self.time_scale,
+                                     self.limits)
+            self.local["state"] = self.accept_stamp("state", s.stamp_ns)
+            self.state = s
             self.state_count += 1
         except HipbiError as e:
             self.reject(topics.JOINT_STATES, e)
@@ -74,7 +114,9 @@ class WorldInputs:
     def goal_callback(self, msg: PointCloud2) -> None:
         try:
             rows = conv.cloud_from_msg(msg, conv.GOAL_FIELDS, topics.GOAL)
-            self.goal = conv.goal_from_rows(rows, self.dim)
+            goal = conv.goal_from_rows(rows, self.dim)
+            self.local["goal"] = self.accept_stamp("goal", conv.stamp_ns(msg.header.stamp))
+            self.goal = goal
             self.stamps["goal"] = conv.stamp_ns(msg.header.stamp)
         except HipbiError as e:
             self.reject(topics.GOAL, e)
@@ -82,7 +124,10 @@ class WorldInputs:
     def spheres_callback(self, msg: PointCloud2) -> None:
         try:
             rows = conv.cloud_from_msg(msg, conv.SPHERE_FIELDS, topics.SPHERES)
-            self.spheres = conv.spheres_from_rows(rows, self.dim)
+            spheres = conv.spheres_from_rows(rows, self.dim)
+            self.local["spheres"] = self.accept_stamp(
+                "spheres", conv.stamp_ns(msg.header.stamp))
+            self.spheres = spheres
             self.stamps["spheres"] = conv.stamp_ns(msg.header.stamp)
         except HipbiError as e:
             self.reject(topics.SPHERES, e)
@@ -90,7 +135,9 @@ class WorldInputs:
     def boxes_callback(self, msg: PointCloud2) -> None:
         try:
             rows = conv.cloud_from_msg(msg, conv.BOX_FIELDS, topics.BOXES)
-            self.boxes = conv.boxes_from_rows(rows, self.dim)
+            boxes = conv.boxes_from_rows(rows, self.dim)
+            self.local["boxes"] = self.accept_stamp("boxes", conv.stamp_ns(msg.header.stamp))
+            self.boxes = boxes
             self.stamps["boxes"] = conv.stamp_ns(msg.header.stamp)
         except HipbiError as e:
             self.reject(topics.BOXES, e)
@@ -98,15 +145,22 @@ class WorldInputs:
     def ready(self) -> bool:
         return self.state is not None and self.goal is not None
 
+    def obstacle_stamp(self) -> Optional[float]:
+        """Local stamp [s] of the oldest world snapshot (goal, spheres, boxes) received."""
+        got = [v for k, v in self.local.items() if k != "state" and v is not None]
+        return min(got) if got else None
+
     def context(self, now_ns: int) -> Context:
-        """World in model units, predicted from the goal's stamp to ``now_ns``."""
+        """World in model units, predicted from the goal's stamp to ``now_ns`` (at most
+        ``obstacle_timeout`` ahead: stale obstacles are held at their last predicted
+        positions, never dropped)."""
         key = (id(self.goal), id(self.spheres), id(self.boxes), self.time_scale)
         if self._cache_key != key:  # rebuild only when a new snapshot arrived
             ctx = conv.world_context(self.goal, self.spheres, self.boxes, self.floor_height, 0.0)
             self._cache = conv.context_to_model(ctx, self.time_scale)
             self._cache_key = key
         ctx = self._cache
-        age_s = max(0.0, (now_ns - self.stamps["goal"]) / 1e9)
+        age_s = self.config.prediction_age((now_ns - self.stamps["goal"]) / 1e9)
         return ctx.predict(age_s * self.time_scale)
 
     def model_state(self):
@@ -123,7 +177,11 @@ class WorldInputs:
         return out
 
     def rejected_values(self) -> dict:
-        return {f"rejected{t.replace('/', '.')}": n for t, n in sorted(self.rejected.items())}
+        """Counts of rejected messages per topic, and the last reason, for /diagnostics."""
+        out = {f"rejected{t.replace('/', '.')}": n for t, n in sorted(self.rejected.items())}
+        for t, why in sorted(self.last_rejection.items()):
+            out[f"last_rejected{t.replace('/', '.')}"] = why
+        return out
 
 
 def workspace_dim(model) -> int:

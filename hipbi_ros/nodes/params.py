@@ -59,6 +59,30 @@ NODE_PARAMETERS = {
     "controller.command_topic": NodeParameter(
         "/hipbi/command", "std_msgs/Float64MultiArray command topic (e.g. "
         "/forward_velocity_controller/commands)."),
+    "controller.state_timeout": NodeParameter(
+        0.05, "joint states older than this (receiver's clock) brake the arm to rest [s]; "
+        "at least two periods of the state stream (2 / sim.rate).", 0.001, 10.0),
+    "controller.temperature_periods": NodeParameter(
+        3.0, "temperatures older than this many planner periods (1/planner.rate) are stale: "
+        "fallback towards rmpflow.weights (DEGRADED).", 0.5, 1000.0),
+    "controller.decay_time": NodeParameter(
+        0.5, "time constant of the decay from the last good temperatures to rmpflow.weights "
+        "[s].", 0.001, 60.0),
+    "controller.obstacle_timeout": NodeParameter(
+        0.5, "world snapshots older than this are reported stale and held at their last "
+        "predicted positions [s].", 0.001, 60.0),
+    "controller.limit_margin": NodeParameter(
+        0.02, "share of every joint limit (position range, velocity, acceleration, jerk) kept "
+        "in reserve by the command limiter.", 0.0, 0.45),
+    "controller.jerk_limit": NodeParameter(
+        0.0, "jerk limit of the commands [model units/time unit^3]; 0 = the model's (Panda: "
+        "the official limits; planar point mass: none).", 0.0, 1e9),
+    "controller.clock_tolerance": NodeParameter(
+        0.5, "input stamps further ahead of the receiver's clock than this are rejected [s].",
+        0.0, 60.0),
+    "controller.stop_timeout": NodeParameter(
+        1.0, "on SIGINT / SIGTERM: longest time spent braking to rest before the final zero "
+        "command [s].", 0.0, 10.0),
     "planner.rate": NodeParameter(10.0, "planning cycles per second [Hz].", 0.1, 1000.0),
     "planner.lookahead": NodeParameter(
         0, "look-ahead steps of the planner; 0 = hipbi.horizon of the scenario file.", 0, 1000),
@@ -103,6 +127,24 @@ def floor_height(params: dict):
     return params.get("world.floor_height", default)
 
 
+def safety_config(params: dict):
+    """The :class:`~hipbi_ros.core.safety.SafetyConfig` of the node parameters."""
+    from hipbi_ros.core.safety import SafetyConfig
+
+    # A timeout below the state stream's own period would brake between every two samples
+    # (the planar worlds step at sim.rate, e.g. 12.5 Hz = 80 ms): at least two periods.
+    return SafetyConfig(
+        state_timeout=max(float(params["controller.state_timeout"]),
+                          2.0 / float(params["sim.rate"])),
+        planner_period=1.0 / float(params["planner.rate"]),
+        temperature_periods=float(params["controller.temperature_periods"]),
+        obstacle_timeout=float(params["controller.obstacle_timeout"]),
+        decay_time=float(params["controller.decay_time"]),
+        margin=float(params["controller.limit_margin"]),
+        clock_tolerance=float(params["controller.clock_tolerance"]),
+    )
+
+
 def check_node_parameter(name: str, value) -> None:
     p = NODE_PARAMETERS[name]
     if p.choices and value not in p.choices:
@@ -125,8 +167,14 @@ def validate(params: dict, known: set):
         k for k in params if k not in known and not k.startswith(BUILTIN_PREFIXES)
     )
     if unknown:
-        raise ConfigError(f"{unknown[0]}: unknown parameter (not in the scenario file or "
-                          f"the node parameters); unknown: {unknown}")
+        import difflib
+
+        close = difflib.get_close_matches(unknown[0], sorted(known), n=1)
+        hint = f"; did you mean {close[0]}?" if close else ""
+        raise ConfigError(
+            f"{unknown[0]}: unknown parameter; accepted: the keys of config/"
+            f"{params.get('scenario')}.yaml and the node parameters (--ros-args -p name:=value)"
+            f"{hint}" + (f" (unknown: {unknown})" if len(unknown) > 1 else ""))
     for name in NODE_PARAMETERS:
         check_node_parameter(name, params[name])
     look = int(params["planner.lookahead"]) or None

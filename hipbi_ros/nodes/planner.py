@@ -8,6 +8,11 @@ controller (``hipbi.execute``: best sample or mean), ``velocity`` = the Dirichle
 alpha of the first segment, ``effort`` = its mean alpha / sum(alpha); ``header.stamp`` = the
 time the plan was published. A cycle that takes longer than the period delays the next one
 (no backlog); the achieved rate is on ``/diagnostics``.
+
+Fail-safe: inputs are validated like the controller's (rejected messages counted on
+``/diagnostics``); a cycle whose joint state is older than the controller's temperature
+timeout (``controller.temperature_periods`` planner periods, receiver's clock) publishes
+nothing (a plan for where the robot was long ago is not a plan; the controller falls back).
 """
 
 from __future__ import annotations
@@ -23,11 +28,12 @@ from sensor_msgs.msg import JointState
 
 from hipbi_ros.core.exceptions import HipbiError
 from hipbi_ros.core.planners import HiPBIPlanner
+from hipbi_ros.core.safety import Limits, age
 from hipbi_ros.nodes import conversions as conv
 from hipbi_ros.nodes import qos, topics
-from hipbi_ros.nodes.lifecycle import shutting_down
 from hipbi_ros.nodes.inputs import WorldInputs, workspace_dim
-from hipbi_ros.nodes.params import ScenarioParameters, floor_height, time_scale
+from hipbi_ros.nodes.lifecycle import create_or_exit, init_or_exit, shutting_down
+from hipbi_ros.nodes.params import ScenarioParameters, floor_height, safety_config, time_scale
 from hipbi_ros.nodes.timing import DeadlineLoop, Meter, diagnostic_array, log_errors
 
 
@@ -39,10 +45,12 @@ class Planner(Node):
         self.params = ScenarioParameters(self, on_change=self.configure)
         self.meter = Meter(200)
         self.last_cost = float("nan")
+        self.skipped_stale = 0
         self.configure(self.params.scenario)
         p = self.params
         self.inputs = WorldInputs(self, self.policy.model.joint_names, self.dim, self.ts,
-                                  floor_height(p.values))
+                                  floor_height(p.values), Limits.of_model(self.policy.model),
+                                  self.safety)
         self.pub = self.create_publisher(
             JointState, topics.TEMPERATURES, qos.PLAN_PUB,
             event_callbacks=qos.event_callbacks(self, topics.TEMPERATURES, True))
@@ -61,12 +69,20 @@ class Planner(Node):
         self.ts = time_scale(self.params.values)
         self.planner = HiPBIPlanner(scenario.policy, scenario.cost, scenario.hipbi)
         self.planner.reset(int(self.params.values.get("seed", 0)))
+        self.safety = safety_config(self.params.values)
         if hasattr(self, "loop"):
             self.loop.set_rate(self.params["planner.rate"])
             self.inputs.time_scale = self.ts
+            self.inputs.config = self.safety
 
     def cycle(self) -> None:
         if not self.inputs.ready():
+            return
+        if age(self.inputs.local_now(), self.inputs.local["state"]) > \
+                self.safety.temperature_timeout:
+            self.skipped_stale += 1
+            self.get_logger().warning("joint state stale: not planning",
+                                      throttle_duration_sec=2.0)
             return
         t0 = time.perf_counter()
         now = self.get_clock().now().nanoseconds
@@ -96,6 +112,7 @@ class Planner(Node):
             "compute_ms_mean": self.meter.mean_ms(),
             "compute_ms_max": self.meter.max_ms(),
             "cost": self.last_cost,
+            "skipped_stale_state": self.skipped_stale,
         }
         values.update(self.inputs.ages_ms(now.nanoseconds))
         values.update(self.inputs.rejected_values())
@@ -109,13 +126,8 @@ class Planner(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    try:
-        node = Planner()
-    except HipbiError as e:
-        print(f"planner: refusing to start: {e}", flush=True)
-        rclpy.try_shutdown()
-        raise SystemExit(2)
+    init_or_exit("planner", args)  # rclpy's handler: SIGINT and SIGTERM end spin
+    node = create_or_exit("planner", Planner)
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):

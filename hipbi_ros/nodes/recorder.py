@@ -13,7 +13,6 @@ Parameters: ``recorder.output`` (bag directory, must not exist), ``recorder.stor
 from __future__ import annotations
 
 import os
-import signal
 import threading
 import time
 
@@ -28,8 +27,9 @@ from rosbags.interfaces import QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from hipbi_ros.core.exceptions import ConfigError, HipbiError
+from hipbi_ros.core.exceptions import ConfigError
 from hipbi_ros.nodes.conversions import message_class
+from hipbi_ros.nodes.lifecycle import create_or_exit, init_or_exit, install_stop_handlers
 
 EXCLUDE = ["/parameter_events", "/rosout"]
 
@@ -169,16 +169,10 @@ def main(args=None):
     # delivered to its readers (it may lag behind the publishers on a loaded machine), then
     # closes the bag. rclpy's default handler would invalidate the context at once and lose
     # the queued tail of the run.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    init_or_exit("recorder", args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    try:
-        node = Recorder()
-    except HipbiError as e:
-        print(f"recorder: refusing to start: {e}", flush=True)
-        rclpy.try_shutdown()
-        raise SystemExit(2)
+    install_stop_handlers(stop.set)
+    node = create_or_exit("recorder", Recorder)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:

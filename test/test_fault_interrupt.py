@@ -1,0 +1,95 @@
+"""Fault: the bringup (``hipbi-demo``) is interrupted mid-episode while recording.
+
+Ctrl-C (SIGINT to the bringup's process group, as a terminal sends it) and SIGTERM: the
+bringup stops the nodes in order - the controller first, which brakes its reference to rest
+and publishes a final zero-velocity command, the recorder last - and exits 130. SIGKILL of the
+bringup: every node gets SIGTERM from the kernel (parent-death signal) and stops by itself.
+In all three cases the bag reads back whole: ``metadata.yaml`` written, message counts equal
+in the metadata, the rosbags reader and the mcap reader (whose summary section proves the
+file was closed), and no node is left running.
+"""
+
+import os
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+import faults as F
+
+CASES = {"sigint": (signal.SIGINT, 34), "sigterm": (signal.SIGTERM, 35),
+         "sigkill": (signal.SIGKILL, 37)}
+
+
+def _children(pid: int) -> list:
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(d))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+def _running(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_interrupted_bringup_leaves_a_whole_bag_and_no_process(tmp_path, case):
+    sig, domain = CASES[case]
+    out = str(tmp_path / "run")
+    probe = F.Probe(F.ros_env(domain))
+    cmd = [F.PY, "-m", "hipbi_ros.demo", "--scenario", "box", "--seed", "0", "--out", out,
+           "--duration", "60"]
+    for o in F.RATES:
+        cmd += ["-p", o]
+    demo = subprocess.Popen(cmd, env=F.ros_env(domain), cwd=F.ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, process_group=0)
+    try:
+        probe.wait_event("start", 40)
+        time.sleep(1.5)
+        kids = _children(demo.pid)
+        assert len(kids) == 4, kids
+        os.killpg(demo.pid, sig)  # the bringup's group only: the nodes have their own
+        rc = demo.wait(30)
+        t_end = time.monotonic() + 20
+        while any(_running(k) for k in kids) and time.monotonic() < t_end:
+            time.sleep(0.1)
+        left = [k for k in kids if _running(k)]
+    finally:
+        if demo.poll() is None:
+            demo.kill()
+        for k in _children(demo.pid):
+            os.kill(k, signal.SIGKILL)
+        probe.close()
+    text = demo.stdout.read()
+    assert not left, f"nodes still running: {left}"
+    assert rc == (-signal.SIGKILL if sig == signal.SIGKILL else 130), (rc, text[-2000:])
+    bag = F.check_bag_whole(os.path.join(out, "bag"))
+    evs = [e["event"] for e in F.events(bag)]
+    assert "start" in evs and "done" not in evs, evs
+    for name in ("controller", "planner", "sim_bridge", "recorder"):
+        log = open(os.path.join(out, "logs", f"{name}.log")).read()
+        assert "Traceback" not in log, (name, log[-3000:])
+    assert "bag closed" in open(os.path.join(out, "logs", "recorder.log")).read()
+    if sig != signal.SIGKILL:
+        assert "interrupted" in text and "readable" in text, text[-1000:]
+        log = open(os.path.join(out, "logs", "controller.log")).read()
+        assert "stopped: final command published" in log, log[-2000:]
+        cmds = [m.data for _, m in bag["msgs"]["/hipbi/command"]]
+        assert np.all(np.array(cmds[-1]) == 0.0), f"last command {cmds[-1]}"
+        t, qd, a = F.references(bag)
+        assert np.all(qd[-1] == 0.0)
+        assert np.all(np.abs(a) <= 6.0 * 12.5**2 + 1e-6), "braked within the limits"
+        print(f"\n{case}: last commands {np.round(np.abs(np.array(cmds[-6:])).max(axis=1), 2)}"
+              f", bag {sum(bag['counts'].values())} messages, whole")
