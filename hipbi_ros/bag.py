@@ -39,6 +39,7 @@ class BagData:
         times: topic -> log times [s] (every message).
         events: decoded ``/sim/events`` JSON dicts (with ``log_time`` [s]).
         temperatures: (times [s] (T,), names, beta (T, E), alpha (T, E)).
+        skipped: topic -> messages not used (another sender's expert names or sizes).
         path: (N, d) robot positions; goal (d,), spheres/boxes of the last marker snapshot.
         diagnostics: status name -> {key: value} of the last message per status.
     """
@@ -47,6 +48,7 @@ class BagData:
     times: dict = field(default_factory=dict)
     events: list = field(default_factory=list)
     temperatures: Optional[tuple] = None
+    skipped: dict = field(default_factory=dict)
     path: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     last_markers: list = field(default_factory=list)
     diagnostics: dict = field(default_factory=dict)
@@ -80,9 +82,19 @@ def read_bag(path: str) -> BagData:
                 data.events.append(ev)
             elif topic == topics.TEMPERATURES:
                 m = ts.deserialize_cdr(raw, conn.msgtype)
-                t_names = list(m.name)
-                t_beta.append(np.asarray(m.position, float))
-                t_alpha.append(np.asarray(m.velocity, float))
+                names = list(m.name)
+                if t_names is None:
+                    t_names = names
+                beta = np.asarray(m.position, float)
+                alpha = np.asarray(m.velocity, float)
+                if alpha.size == 0:
+                    alpha = np.full(len(names), np.nan)  # a sender without alpha
+                if names != t_names or beta.shape != (len(names),) or alpha.shape != beta.shape:
+                    # Another publisher's (or a malformed) message: counted, not plotted.
+                    data.skipped[topic] = data.skipped.get(topic, 0) + 1
+                    continue
+                t_beta.append(beta)
+                t_alpha.append(alpha)
                 t_time.append(t)
             elif topic == topics.MARKERS:
                 m = ts.deserialize_cdr(raw, conn.msgtype)
