@@ -250,3 +250,23 @@ class ScenarioParameters:
 
     def __getitem__(self, name):
         return self.values[name]
+
+
+def markdown_table() -> str:
+    """The node parameters as a Markdown table (pasted into the README; a test keeps both in
+    step)."""
+    rows = ["| parameter | default | range | meaning |", "|---|---|---|---|"]
+    for name, p in NODE_PARAMETERS.items():
+        if p.choices:
+            rng = " / ".join(str(c) for c in p.choices)
+        elif p.low is not None or p.high is not None:
+            rng = f"[{p.low:g}, {p.high:g}]"
+        else:
+            rng = "-"
+        desc = p.description.replace("|", "/")
+        rows.append(f"| `{name}` | `{p.default}` | {rng} | {desc} |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":
+    print(markdown_table())
