@@ -86,16 +86,29 @@ def solve_spd(A: np.ndarray, b: np.ndarray, ridge: float = 1e-6) -> np.ndarray:
     # Relative to the mean eigenvalue, so scaling every temperature leaves a* unchanged;
     # an all-zero A (every expert inactive) gets an absolute ridge and a* = 0.
     scale = ridge * np.where(np.isfinite(tr) & (tr > 0), tr / n, 1.0)
-    A = A + scale[:, None, None] * np.eye(n)
+    A = A + scale[:, None, None] * _eye(n)
     with np.errstate(all="ignore"):
         try:
             a = np.linalg.solve(A, b[..., None])[..., 0]
         except np.linalg.LinAlgError:
             a = np.stack([_solve_one(Ak, bk) for Ak, bk in zip(A, b)])
-    bad = ~np.all(np.isfinite(a), axis=-1)
-    if np.any(bad):
-        a[bad] = 0.0
+    finite = np.isfinite(a)
+    if not finite.all():
+        a[~np.all(finite, axis=-1)] = 0.0
     return a
+
+
+_EYES: dict = {}
+
+
+def _eye(n: int) -> np.ndarray:
+    """A shared read-only identity (n, n): the controller's tick calls solve_spd every tick."""
+    e = _EYES.get(n)
+    if e is None:
+        e = np.eye(n)
+        e.flags.writeable = False
+        _EYES[n] = e
+    return e
 
 
 def _solve_one(A: np.ndarray, b: np.ndarray) -> np.ndarray:

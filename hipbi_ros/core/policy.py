@@ -49,7 +49,10 @@ class BlendedPolicy:
 
     def pullbacks(self, q: np.ndarray, qd: np.ndarray, ctx: Context) -> Pullback:
         """Stacked pullbacks A (K, E, n, n), b (K, E, n) at the batch of states."""
-        kin = self.model.kinematics(q, qd)
+        return self.pullbacks_at(self.model.kinematics(q, qd), ctx)
+
+    def pullbacks_at(self, kin, ctx: Context) -> Pullback:
+        """:meth:`pullbacks` from kinematics already evaluated (the rollouts reuse them)."""
         return stack_pullbacks([e.pullback(kin, ctx) for e in self.experts])
 
     def action(self, q, qd, ctx: Context, beta) -> np.ndarray:

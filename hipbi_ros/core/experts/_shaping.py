@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from hipbi_ros.core.geometry import norm_last
+
 
 def soft_norm(v: np.ndarray, c: float) -> np.ndarray:
     """Soft-normalised vector ``v / h(|v|)``, ``h(z) = z + log(1 + exp(-2 c z)) / c``.
@@ -14,7 +16,7 @@ def soft_norm(v: np.ndarray, c: float) -> np.ndarray:
         v: (..., d).
         c: sharpness [1/unit of v].
     """
-    z = np.linalg.norm(v, axis=-1, keepdims=True)
+    z = norm_last(v)[..., None]
     h = z + np.logaddexp(0.0, -2.0 * c * z) / c
     return v / h
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hipbi_ros.core.experts.distance import Clearance, DistanceExpert
-from hipbi_ros.core.geometry import box_sdf
+from hipbi_ros.core.geometry import box_normal, box_parts, box_sdf
 from hipbi_ros.core.types import Context
 
 
@@ -29,3 +29,14 @@ class BoxAvoidance(DistanceExpert):
         w = pv[:, :, None, :] - bx.velocities[None, None]
         s = sdf - radii[None, :, None]
         return Clearance(s, n, w, np.zeros_like(s))
+
+    def clearance_rows(self, p, pv, radii, ctx: Context):
+        """:meth:`clearance` evaluated on the rows within ``r_w`` only (see the base class)."""
+        bx = ctx.boxes
+        rel, u, out, out_norm, umax = box_parts(p, bx.centers, bx.half_extents)
+        s = np.where(umax < 0, umax, out_norm) - radii[None, :, None]
+        r = np.nonzero(~(s >= self.r_w))
+        n = box_normal(rel[r], u[r], out[r], out_norm[r], umax[r])
+        w = pv[r[0], r[1]] - bx.velocities[r[2]]
+        sr = s[r]
+        return r, Clearance(sr, n, w, np.zeros_like(sr))

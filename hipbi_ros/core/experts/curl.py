@@ -17,6 +17,7 @@ from hipbi_ros.core.exceptions import ShapeError
 from hipbi_ros.core.experts._shaping import soft_norm
 from hipbi_ros.core.experts.base import Expert
 from hipbi_ros.core.experts.goal import point_task_map
+from hipbi_ros.core.geometry import norm_last
 from hipbi_ros.core.types import Context, Kinematics, TaskGaussian, TaskMap
 
 _R90 = np.array([[0.0, -1.0], [1.0, 0.0]])
@@ -51,7 +52,7 @@ class Curl(Expert):
         s = soft_norm(ctx.goal - tm.x, self.softness)  # (K, 2), |s| <= 1
         normal = s @ _R90.T
         mu = self.sign * self.gain * normal
-        z = np.linalg.norm(normal, axis=-1, keepdims=True)
+        z = norm_last(normal)[..., None]
         n = normal / np.maximum(z, 1e-12)
         # |s| is ~1 far away and falls to 0 at the goal: the metric fades out with it.
         lam = self.weight * z[..., None] * n[..., :, None] * n[..., None, :]

@@ -13,7 +13,7 @@ from typing import Optional
 import numpy as np
 
 from hipbi_ros.core.experts.base import Expert
-from hipbi_ros.core.types import Context, Kinematics, TaskGaussian, TaskMap
+from hipbi_ros.core.types import Context, Kinematics, Pullback, TaskGaussian, TaskMap
 
 
 def identity_task_map(kin: Kinematics) -> TaskMap:
@@ -46,6 +46,19 @@ class Damping(Expert):
 
     def task_map(self, kin: Kinematics, ctx: Context) -> TaskMap:
         return identity_task_map(kin)
+
+    def pullback(self, kin: Kinematics, ctx: Context) -> Pullback:
+        """``(diag(w), w mu)``: the identity task map's pull-back written out (the dense
+        ``J^T W J`` with ``J = I`` gives exactly these values).
+
+        Returns:
+            Pullback with A (K, n, n), b (K, n).
+        """
+        K, n = kin.q.shape
+        g = self.gaussian(TaskMap(kin.q, kin.qd, None, None), ctx)
+        A = np.zeros((K, n, n))
+        A[:, np.arange(n), np.arange(n)] = g.precision
+        return Pullback(A, g.precision * g.mu)
 
     def gaussian(self, tm: TaskMap, ctx: Context) -> TaskGaussian:
         qd = tm.xd

@@ -12,6 +12,11 @@ App. D, in dimensionless form):
 while approaching and ``eps`` while moving away, so the expert only acts when moving towards
 the obstacle. Penetration (``s <= 0``) is clipped to a small clearance so that everything stays
 finite.
+
+Since the metric is exactly 0 at ``s >= r_w``, :meth:`DistanceExpert.pullback` builds the task
+map's Jacobian rows only for the (state, point, obstacle) triples within ``r_w`` and sums them
+per state: the same ``(A, b)`` as the dense pull-back of every row (the other rows add exact
+zeros), at a fraction of the cost, since few of the Panda's 30 spheres x 5 obstacles are near.
 """
 
 from __future__ import annotations
@@ -23,8 +28,8 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from hipbi_ros.core.experts._shaping import approach_gate, barrier_weight
-from hipbi_ros.core.experts.base import Expert
-from hipbi_ros.core.types import Context, Kinematics, TaskGaussian, TaskMap
+from hipbi_ros.core.experts.base import Expert, pullback as dense_pullback
+from hipbi_ros.core.types import Context, Kinematics, Pullback, TaskGaussian, TaskMap
 
 
 class Clearance(NamedTuple):
@@ -86,6 +91,61 @@ class DistanceExpert(Expert):
         sd = np.einsum("kpmd,kpmd->kpm", c.normal, c.rel_vel).reshape(K, P * M)
         jdq = (np.matmul(c.normal, Jdqd[..., None])[..., 0] + c.curvature).reshape(K, P * M)
         return TaskMap(c.s.reshape(K, P * M), sd, Js, jdq)
+
+    def clearance_rows(self, p: np.ndarray, pv: np.ndarray, radii: np.ndarray, ctx: Context):
+        """The clearance rows within range, ``s < r_w`` (the only ones with a metric), and any
+        NaN rows (so that a NaN still reaches the solve, which then holds, as the dense form).
+
+        Default: :meth:`clearance` of every row, then the rows in range; subclasses may compute
+        only those.
+
+        Returns:
+            ``((k, i, j), Clearance)``: index arrays (R,) into the (K, P, M) rows, row-major (k
+            sorted), and s (R,), normal (R, d), rel_vel (R, d), curvature (R,).
+        """
+        c = self.clearance(p, pv, radii, ctx)
+        k, i, j = np.nonzero(~(c.s >= self.r_w))
+        return (k, i, j), Clearance(c.s[k, i, j], c.normal[k, i, j], c.rel_vel[k, i, j],
+                                    c.curvature[k, i, j])
+
+    def pullback(self, kin: Kinematics, ctx: Context) -> Pullback:
+        """``(J^T L J, J^T L (mu - Jdot qdot))`` over the rows within ``r_w`` only.
+
+        Subclasses with a task map of their own (not :meth:`task_map` on the robot points) get
+        the dense pull-back of the base class.
+
+        Returns:
+            Pullback with A (K, n, n), b (K, n).
+        """
+        if type(self).task_map is not DistanceExpert.task_map:
+            return super().pullback(kin, ctx)
+        K, n = kin.J.shape[0], kin.J.shape[-1]
+        A = np.zeros((K, n, n))
+        b = np.zeros((K, n))
+        if self.points is None:
+            idx, p, pv, radii = None, kin.points, kin.point_vel, kin.radii
+        else:  # gather positions only; Jacobian rows are gathered for the rows in range
+            idx = np.asarray(self.points)
+            p, pv, radii = kin.points[:, idx], kin.point_vel[:, idx], kin.radii[idx]
+        (k, i, j), c = self.clearance_rows(p, pv, radii, ctx)
+        if k.size == 0:
+            return Pullback(A, b)
+        pi = i if idx is None else idx[i]
+        nrm = c.normal[:, None, :]  # (R, 1, d)
+        Js = np.matmul(nrm, kin.J[k, pi])  # (R, 1, n): n^T J_p, as in task_map
+        sd = np.einsum("rd,rd->r", c.normal, c.rel_vel)
+        jdq = np.matmul(nrm, kin.Jdot_qdot[k, pi][..., None])[:, 0, 0] + c.curvature
+        tm = TaskMap(c.s[:, None], sd[:, None], Js, jdq[:, None])
+        pb = dense_pullback(tm, self.gaussian(tm, ctx))
+        if k.size == 1 or k[0] == k[-1]:  # one state (the controller): a plain sum
+            A[k[0]] = pb.A.sum(axis=0)
+            b[k[0]] = pb.b.sum(axis=0)
+            return Pullback(A, b)
+        starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
+        rows = k[starts]
+        A[rows] = np.add.reduceat(pb.A, starts, axis=0)
+        b[rows] = np.add.reduceat(pb.b, starts, axis=0)
+        return Pullback(A, b)
 
     def gaussian(self, tm: TaskMap, ctx: Context) -> TaskGaussian:
         s = np.maximum(tm.x, 1e-4 * self.r_w)

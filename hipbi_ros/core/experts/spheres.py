@@ -32,3 +32,17 @@ class SphereAvoidance(DistanceExpert):
         curv = (np.einsum("kpmd,kpmd->kpm", w, w) - nw * nw) / safe
         s = dist - sph.radii[None, None] - radii[None, :, None]
         return Clearance(s, n, w, curv)
+
+    def clearance_rows(self, p, pv, radii, ctx: Context):
+        """:meth:`clearance` evaluated on the rows within ``r_w`` only (see the base class)."""
+        sph = ctx.spheres
+        diff = p[:, :, None, :] - sph.centers[None, None]  # (K, P, M, d)
+        dist = np.sqrt(np.einsum("kpmd,kpmd->kpm", diff, diff))
+        s = dist - sph.radii[None, None] - radii[None, :, None]
+        k, i, j = np.nonzero(~(s >= self.r_w))
+        safe = np.maximum(dist[k, i, j], 1e-9)
+        n = diff[k, i, j] / safe[:, None]
+        w = pv[k, i] - sph.velocities[j]
+        nw = np.einsum("rd,rd->r", n, w)
+        curv = (np.einsum("rd,rd->r", w, w) - nw * nw) / safe
+        return (k, i, j), Clearance(s[k, i, j], n, w, curv)

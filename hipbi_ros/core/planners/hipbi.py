@@ -156,13 +156,14 @@ class HiPBIPlanner:
 
         def action(k, qk, qdk, ctx_k):
             beta = eff[:, k * S // H]
-            pb = self.policy.pullbacks(qk, qdk, ctx_k)
+            kin = model.kinematics(qk, qdk)
+            pb = self.policy.pullbacks_at(kin, ctx_k)
             a = model.clip_acceleration(blend_unchecked(pb, beta, ridge))
             ld = None
             if want_logdet:
                 A = np.einsum("ke,kenm->knm", beta, pb.A) + 1e-9 * np.eye(model.dof)
                 ld = np.linalg.slogdet(A)[1]
-            return a, ld
+            return a, ld, kin  # simulate reuses kin.points for the cost
 
         traj = simulate(
             model, np.repeat(q, N, 0), np.repeat(qd, N, 0), ctx, action, H, cfg.dt, cfg.substeps,
