@@ -11,7 +11,7 @@ OUT ?= runs/demo-$(shell date +%Y%m%d-%H%M%S)
 SCENARIO ?= box
 SEED ?= 0
 
-.PHONY: setup demo test test-faults bench clean
+.PHONY: setup demo test test-faults bench-peers perf clean
 
 .venv/.installed: setup.py package.xml Makefile
 	# iproute2 (ip netns) for the planner-on-another-host fault test; skipped if unavailable.
@@ -33,6 +33,19 @@ test: setup
 
 test-faults: setup
 	$(PY) -m pytest -q test/test_core_safety.py test/test_fault_*.py
+
+# Optional peers of hipbi-perf (fabrics needs numpy<2: its own venv; torch is the CPU build).
+PEERS_PY := build/peers-venv/bin/python
+build/peers-venv/.installed: bench-requirements.txt
+	python3 -m venv build/peers-venv
+	build/peers-venv/bin/pip install -q --disable-pip-version-check -r bench-requirements.txt 2>&1 | grep -v "^WARNING: Location" || true
+	$(PEERS_PY) -c "import fabrics, pytorch_mppi, torch; assert torch.version.cuda is None"
+	touch $@
+
+bench-peers: build/peers-venv/.installed
+
+perf: setup bench-peers
+	$(PY) -m hipbi_ros.bench.perf --out runs/perf
 
 clean:
 	rm -rf .venv build install log

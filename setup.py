@@ -28,6 +28,7 @@ setup(
     entry_points={
         "console_scripts": [
             "hipbi-bench = hipbi_ros.bench.cli:main",
+            "hipbi-perf = hipbi_ros.bench.perf:main",
             "controller = hipbi_ros.nodes.controller:main",
             "planner = hipbi_ros.nodes.planner:main",
             "sim_bridge = sim_bridge.bridge_node:main",
