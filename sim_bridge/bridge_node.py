@@ -17,9 +17,7 @@ import json
 import time
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
@@ -31,7 +29,7 @@ from visualization_msgs.msg import MarkerArray
 from hipbi_ros.core.exceptions import HipbiError
 from hipbi_ros.nodes import conversions as conv
 from hipbi_ros.nodes import qos, topics
-from hipbi_ros.nodes.lifecycle import create_or_exit, init_or_exit, shutting_down
+from hipbi_ros.nodes.lifecycle import spin_node
 from hipbi_ros.nodes.conversions import message_class
 from hipbi_ros.nodes.params import ScenarioParameters, time_scale
 from hipbi_ros.nodes.timing import DeadlineLoop, Meter, diagnostic_array, log_errors
@@ -222,18 +220,7 @@ class SimBridge(Node):
 
 
 def main(args=None):
-    init_or_exit("sim_bridge", args)  # rclpy's handler: SIGINT and SIGTERM end spin
-    node = create_or_exit("sim_bridge", SimBridge)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:
-        if not shutting_down():  # rclpy's take_message can fail mid-SIGINT: a clean stop
-            raise
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node("sim_bridge", SimBridge, args)
 
 
 if __name__ == "__main__":

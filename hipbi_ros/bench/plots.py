@@ -8,7 +8,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+
 
 COLORS = {"rmpflow": "tab:blue", "icem": "tab:red", "hipbi": "tab:green"}
 

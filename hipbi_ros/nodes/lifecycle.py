@@ -141,3 +141,23 @@ def shutting_down(timeout: float = 0.5) -> bool:
             return False
         time.sleep(0.01)
     return True
+
+
+def spin_node(name: str, factory: Callable, args=None) -> None:
+    """The ``main()`` of a node that rclpy's own SIGINT / SIGTERM handler may stop at once
+    (planner, sim_bridge): init (one-line refusal on bad parameters), spin, clean shutdown.
+    The controller has its own loop: it must keep publishing while it brakes to rest."""
+    from rclpy.executors import ExternalShutdownException
+
+    init_or_exit(name, args)
+    node = create_or_exit(name, factory)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RuntimeError:
+        if not shutting_down():  # rclpy's take_message can fail mid-SIGINT: a clean stop
+            raise
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()

@@ -20,9 +20,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -32,7 +30,7 @@ from hipbi_ros.core.safety import Limits, age
 from hipbi_ros.nodes import conversions as conv
 from hipbi_ros.nodes import qos, topics
 from hipbi_ros.nodes.inputs import WorldInputs, workspace_dim
-from hipbi_ros.nodes.lifecycle import create_or_exit, init_or_exit, shutting_down
+from hipbi_ros.nodes.lifecycle import spin_node
 from hipbi_ros.nodes.params import ScenarioParameters, floor_height, safety_config, time_scale
 from hipbi_ros.nodes.timing import DeadlineLoop, Meter, diagnostic_array, log_errors
 
@@ -126,18 +124,7 @@ class Planner(Node):
 
 
 def main(args=None):
-    init_or_exit("planner", args)  # rclpy's handler: SIGINT and SIGTERM end spin
-    node = create_or_exit("planner", Planner)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:
-        if not shutting_down():  # rclpy's take_message can fail mid-SIGINT: a clean stop
-            raise
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node("planner", Planner, args)
 
 
 if __name__ == "__main__":
