@@ -127,3 +127,20 @@ def test_negative_radius_is_rejected():
     rows = np.array([[0, 0, 0, 0, 0, 0, -1.0]])
     with pytest.raises(HipbiError, match="radius"):
         conv.spheres_from_rows(rows, 2)
+
+
+def test_temperatures_below_the_scenario_floor_are_rejected_naming_the_expert():
+    """A well-formed message that switches an expert off (weight under hipbi.beta_floor) is
+    not from this scenario's planner: found by the live fuzz test, where such a message
+    turned box avoidance off and the particle hit the wall."""
+    from sensor_msgs.msg import JointState
+
+    from hipbi_ros.core.exceptions import SimplexError
+    from hipbi_ros.nodes import conversions as conv
+
+    names = ["goal", "boxes", "damping"]
+    msg = JointState(name=names, position=[0.6, 0.004, 0.396], velocity=[1.0, 1.0, 1.0])
+    with pytest.raises(SimplexError, match="'boxes'.*below hipbi.beta_floor 0.05"):
+        conv.temperatures_from_msg(msg, names, beta_floor=0.05)
+    ok = JointState(name=names, position=[0.6, 0.05, 0.35], velocity=[1.0, 1.0, 1.0])
+    assert conv.temperatures_from_msg(ok, names, beta_floor=0.05).beta[1] == pytest.approx(0.05)

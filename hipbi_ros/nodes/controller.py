@@ -104,6 +104,7 @@ class Controller(Node):
         """(Re)build from the validated scenario (start and accepted live changes)."""
         with self.lock:
             self.policy = scenario.policy
+            self.beta_floor = float(scenario.hipbi.beta_floor)
             self.model = scenario.policy.model
             self.dim = workspace_dim(self.model)
             self.ts = time_scale(self.params.values)
@@ -133,7 +134,7 @@ class Controller(Node):
 
     def temperatures_callback(self, msg: JointState) -> None:
         try:
-            t = conv.temperatures_from_msg(msg, self.policy.names)
+            t = conv.temperatures_from_msg(msg, self.policy.names, self.beta_floor)
             local = self.inputs.accept_stamp("temperatures", t.stamp_ns)
         except HipbiError as e:
             self.inputs.reject(topics.TEMPERATURES, e)

@@ -226,9 +226,13 @@ def temperatures_msg(names, beta, alpha, stamp: int) -> JointState:
     return msg
 
 
-def temperatures_from_msg(msg: JointState, expert_names: Sequence[str]) -> Temperatures:
+def temperatures_from_msg(msg: JointState, expert_names: Sequence[str],
+                          beta_floor: float = 0.0) -> Temperatures:
     """Reorder by expert name and check: finite, >= 0, on the simplex (renormalised within
-    1e-3); the concentration (velocity) finite and > 0 when present."""
+    1e-3), no weight below ``beta_floor`` (the scenario's ``hipbi.beta_floor``: a planner of
+    this scenario never sends less, so a lower weight - e.g. an expert switched off - comes
+    from elsewhere and must not reach the controller); the concentration (velocity) finite and
+    > 0 when present."""
     name = list(msg.name)
     if sorted(name) != sorted(expert_names):
         raise UnknownNameError(
@@ -244,6 +248,13 @@ def temperatures_from_msg(msg: JointState, expert_names: Sequence[str]) -> Tempe
         raise SimplexError(
             f"temperatures.position: expected weights >= 0 summing to 1, got sum {beta.sum():.6g}"
             f" and min {beta.min():.3g}"
+        )
+    low = beta / beta.sum() < beta_floor - 1e-6
+    if np.any(low):
+        k = int(np.argmax(low))
+        raise SimplexError(
+            f"temperatures.position: weight of expert {expert_names[k]!r} is "
+            f"{beta[k] / beta.sum():.3g}, below hipbi.beta_floor {beta_floor:g}"
         )
     alpha = np.full(len(name), np.nan)
     if len(msg.velocity) == len(name):
