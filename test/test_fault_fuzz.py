@@ -86,10 +86,14 @@ def test_every_generated_malformed_message_is_rejected_and_counted(controller, t
 
 
 def test_malformed_messages_at_high_rate_on_every_input_do_not_disturb_an_episode(tmp_path):
-    stack = F.Stack(tmp_path, "box", 0, DOMAIN_LIVE, F.RATES)
+    # Maze seed 3 (like the planner-kill test): the live box episode at these test rates
+    # (plans 1 s apart) can collide without any fault - the planner lowers box avoidance to
+    # its floor while the forecast misses the box reversing (seen twice on clean-clone CI,
+    # README "Fail-safe", known gaps) - which would hide what this test is about.
+    stack = F.Stack(tmp_path, "maze", 3, DOMAIN_LIVE, F.RATES)
     probe = F.Probe(F.ros_env(DOMAIN_LIVE))
     fuzz = subprocess.Popen(
-        [F.PY, F.HERE, "fuzz", "--scenario", "box", "--rate", "100", "--duration", "60",
+        [F.PY, F.HERE, "fuzz", "--scenario", "maze", "--rate", "100", "--duration", "60",
          "--pool", "150", "--wait-go"], env=F.ros_env(DOMAIN_LIVE), cwd=F.ROOT,
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, process_group=0)
     try:
