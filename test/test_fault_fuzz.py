@@ -85,6 +85,7 @@ def test_every_generated_malformed_message_is_rejected_and_counted(controller, t
         assert controller.inputs.rejected_values()[key] >= 60
 
 
+@pytest.mark.live_flaky  # make test-faults only: see setup.cfg and README "Fail-safe"
 def test_malformed_messages_at_high_rate_on_every_input_do_not_disturb_an_episode(tmp_path):
     # Maze seed 3 (like the planner-kill test): the live box episode at these test rates
     # (plans 1 s apart) can collide without any fault - the planner lowers box avoidance to
