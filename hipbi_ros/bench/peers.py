@@ -238,6 +238,18 @@ def torch_panda_fk(q):
     return torch.stack(pts, dim=1)
 
 
+def _time_commands(ctrl, x0, warmup: int, commands: int) -> dict:
+    """Median / p99 [ms] of ``ctrl.command(x0)`` after ``warmup`` untimed calls."""
+    for _ in range(warmup):
+        ctrl.command(x0)
+    ts = []
+    for _ in range(commands):
+        t = time.perf_counter()
+        ctrl.command(x0)
+        ts.append(time.perf_counter() - t)
+    return stats_ms(ts)
+
+
 def mppi_panda(samples: int, horizon: int, start: dict, commands: int = 30,
                warmup: int = 3, dt: float = 0.1, seed: int = 0) -> dict:
     """Time ``MPPI.command`` on the 7-DoF problem with FK in its cost.
@@ -280,14 +292,7 @@ def mppi_panda(samples: int, horizon: int, start: dict, commands: int = 30,
                 num_samples=samples, horizon=horizon, device="cpu", lambda_=1.0,
                 u_min=-amax, u_max=amax, step_dependent_dynamics=True)
     x0 = torch.cat((torch.tensor(start["q"], dtype=dtype), torch.zeros(7, dtype=dtype)))
-    for _ in range(warmup):
-        ctrl.command(x0)
-    ts = []
-    for _ in range(commands):
-        t = time.perf_counter()
-        ctrl.command(x0)
-        ts.append(time.perf_counter() - t)
-    ms = stats_ms(ts)
+    ms = _time_commands(ctrl, x0, warmup, commands)
     return {
         "command_ms": ms,
         "samples": samples,
@@ -324,14 +329,7 @@ def mppi_point(samples: int = 100, horizon: int = 75, commands: int = 30, seed: 
                 u_min=torch.tensor([-6.0, -6.0], dtype=dtype),
                 u_max=torch.tensor([6.0, 6.0], dtype=dtype))
     x0 = torch.tensor([100.0, 100.0, 0.0, 0.0], dtype=dtype)
-    for _ in range(3):
-        ctrl.command(x0)
-    ts = []
-    for _ in range(commands):
-        t = time.perf_counter()
-        ctrl.command(x0)
-        ts.append(time.perf_counter() - t)
-    ms = stats_ms(ts)
+    ms = _time_commands(ctrl, x0, 3, commands)
     return {"command_ms": ms, "samples": samples, "horizon": horizon, "iterations": 1,
             "us_per_sample_step": round(ms["median"] * 1e3 / (samples * horizon), 3),
             "problem": "2-D point mass, goal + 5 circles"}
