@@ -1,9 +1,10 @@
 """One-command bringup (``hipbi-demo``): the stack as separate processes, one seeded episode.
 
-Starts the recorder, sim_bridge, planner and controller as separate processes
+Starts the recorder, planner, controller and sim_bridge as separate processes
 (``python -m ...``; no ``ros2`` CLI or launch needed) over DDS on this machine
 (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a fixed ``ROS_DOMAIN_ID`` are set for every
-process), waits for the bridge's ``done`` event (or ``--duration`` seconds), stops every
+process) - the bridge last, once the recorder has joined the planner's and the controller's
+topics, so that the bag holds the whole episode - waits for the bridge's ``done`` event (or ``--duration`` seconds), stops every
 process with SIGINT (SIGKILL only after a timeout, reported), reads the bag back and writes
 the files below. Interrupted (Ctrl-C or SIGTERM to the bringup), it stops the nodes the same
 way - controller first (it brakes to rest), recorder last (it drains and closes the bag) -
@@ -32,11 +33,14 @@ import sys
 import time
 from typing import Optional
 
+# Start order: the recorder first; the planner and the controller; the bridge (whose episode
+# starts with the first plan and reference) only once the recorder has joined their topics, so
+# that the bag holds the whole episode even when discovery is slow under load.
 NODES = (
     ("recorder", "hipbi_ros.nodes.recorder"),
-    ("sim_bridge", "sim_bridge.bridge_node"),
     ("planner", "hipbi_ros.nodes.planner"),
     ("controller", "hipbi_ros.nodes.controller"),
+    ("sim_bridge", "sim_bridge.bridge_node"),
 )
 # The slow planner must never starve the fast loops (on a robot: RT priority for the
 # controller); on a shared 2-core machine a lower priority for the planner does that.
@@ -72,6 +76,37 @@ def _child_setup(n: int):
             os.nice(n)
 
     return setup
+
+
+def _command_topic(params_file: str, overrides: Optional[list]) -> str:
+    from hipbi_ros import scenario as scen
+    from hipbi_ros.nodes.params import NODE_PARAMETERS
+
+    name = "controller.command_topic"
+    for o in reversed(overrides or []):
+        if o.startswith(name + ":="):
+            return o.split(":=", 1)[1]
+    return str(scen.load_params(params_file).get(name, NODE_PARAMETERS[name].default))
+
+
+def _wait_log(path: str, texts: list, procs: dict, timeout: float = 40.0) -> None:
+    """Wait until every one of ``texts`` is in the log file ``path``.
+
+    Raises:
+        RuntimeError: a process exited, or the texts did not appear within ``timeout`` [s].
+    """
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        with open(path, errors="replace") as f:
+            log = f.read()
+        if all(t in log for t in texts):
+            return
+        dead = [n for n, p in procs.items() if p.poll() is not None]
+        if dead:
+            raise RuntimeError(f"exited early: {dead} (see {os.path.dirname(path)})")
+        time.sleep(0.05)
+    missing = [t for t in texts if t not in log]
+    raise RuntimeError(f"{path}: no {missing} within {timeout:g} s")
 
 
 class _Interrupted(KeyboardInterrupt):
@@ -130,6 +165,9 @@ def run(scenario: str = "box", seed: int = 0, out: str = "runs/demo",
     args = ["--params-file", params_file, "-p", f"scenario:={scenario}", "-p", f"seed:={seed}"]
     for o in overrides or []:
         args += ["-p", o]
+    from hipbi_ros.nodes import topics
+
+    command_topic = _command_topic(params_file, overrides)
     frame = os.path.abspath(os.path.join(out, "frame.png"))
     bridge_args = ["-p", f"sim.render_file:={frame}"] if scenario.startswith("panda") else []
     procs = {}
@@ -150,8 +188,11 @@ def run(scenario: str = "box", seed: int = 0, out: str = "runs/demo",
                 env=env, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, process_group=0,
                 preexec_fn=_child_setup(NICE.get(name, 0)))
             if name == "recorder":
-                # The recorder must be up before the others so the bag starts at "ready".
-                monitor.wait_for_node("recorder", procs, timeout=30.0)
+                _wait_log(os.path.join(out, "logs", "recorder.log"), ["recording to"], procs)
+            elif name == "controller":
+                _wait_log(os.path.join(out, "logs", "recorder.log"),
+                          [f"recording {t} " for t in (topics.TEMPERATURES, topics.REFERENCE,
+                                                       command_topic)], procs)
         _, reason = monitor.wait_for_done(procs, duration)
         time.sleep(0.3)  # let the recorder receive the last messages
     finally:
@@ -251,15 +292,6 @@ class _Monitor:
 
     def _dead(self, procs):
         return [n for n, p in procs.items() if p.poll() is not None]
-
-    def wait_for_node(self, name: str, procs: dict, timeout: float) -> None:
-        t_end = time.monotonic() + timeout
-        while time.monotonic() < t_end and not self._dead(procs):
-            if name in self.node.get_node_names():
-                time.sleep(0.3)  # its first discovery pass
-                return
-            self.rclpy.spin_once(self.node, timeout_sec=0.1)
-        raise RuntimeError(f"{name} did not come up within {timeout:g} s (see its log)")
 
     def wait_for_done(self, procs: dict, duration: float) -> tuple:
         """Spin until the bridge's ``done`` event, ``duration`` [s] or a process exits."""

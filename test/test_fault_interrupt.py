@@ -44,7 +44,6 @@ def _running(pid: int) -> bool:
         return False
 
 
-@pytest.mark.live_flaky  # make test-faults only: see setup.cfg and README "Fail-safe"
 @pytest.mark.parametrize("case", list(CASES))
 def test_interrupted_bringup_leaves_a_whole_bag_and_no_process(tmp_path, case):
     sig, domain = CASES[case]
