@@ -8,7 +8,7 @@ DEPS := "ros-jazzy-rclpy[fastrtps]" ros-jazzy-common-interfaces numpy scipy pin 
 	rosbags pyyaml matplotlib tqdm pytest hypothesis mcap mcap-ros2-support \
 	colcon-core colcon-ros colcon-python-setup-py colcon-common-extensions ros-jazzy-ament-package
 OUT ?= runs/demo-$(shell date +%Y%m%d-%H%M%S)
-SCENARIO ?= box
+SCENARIO ?= panda_dynamic
 SEED ?= 0
 
 .PHONY: setup demo test test-faults bench-peers perf clean

@@ -1,13 +1,14 @@
 """The stack as separate processes over DDS, checked from outside (bag read back with rosbags
-and with mcap). One seeded episode per planar world through :func:`hipbi_ros.demo.run` (the
-``hipbi-demo`` bringup): reaches the goal without collision, the command and temperature
+and with mcap). One seeded episode per planar world and one Panda episode with five moving
+spheres, through :func:`hipbi_ros.demo.run` (the ``hipbi-demo`` bringup): it reaches the goal
+without collision (PyBullet's contacts for the Panda), the command and temperature
 topics run at their configured rates (within 10%), the temperatures are finite and on the
 simplex, the bag holds every topic with the expected types and counts, every node exits 0
 on SIGINT.
 
-Rates are kept low enough for a loaded, shared 2-core machine (controller 250 Hz, planner
-1 Hz, 12.5 world steps per second here; the demo's measured 500 Hz / 10 Hz numbers are in the
-README).
+Rates are kept low enough for a loaded, shared 2-core machine (planar: controller 250 Hz,
+planner 1 Hz, 12.5 world steps per second; Panda: controller 200 Hz, planner 1 Hz, physics
+100 Hz; the demo's measured numbers are in the README).
 """
 
 import json
@@ -31,11 +32,15 @@ EXPECTED_TYPES = {
     "/hipbi/command": "std_msgs/msg/Float64MultiArray",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
 }
-# 12.5 world steps per plan; a planning cycle (~0.2 s alone, up to ~0.6 s on a loaded 2-core
-# machine) fits the planner period with room to spare.
+# Planar: 12.5 world steps per plan; a planning cycle (~0.2 s alone, up to ~0.6 s on a loaded
+# 2-core machine) fits the planner period with room to spare. Panda: the scenario file's
+# physics and controller rates; a plan per second (a cycle takes up to ~0.65 s under load).
 RATES = {"controller.rate": 250.0, "planner.rate": 1.0, "sim.rate": 12.5}
-# Half the paper's iCEM population: headroom for a cycle on a machine shared with other jobs.
+PANDA_RATES = {"controller.rate": 200.0, "planner.rate": 1.0, "sim.rate": 100.0}
+# Half the paper's iCEM population: headroom for a cycle on a machine shared with other jobs
+# (the Panda scenario file already plans with 32).
 EXTRA = ["hipbi.icem.population:=32"]
+PANDA_JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
 STAMPED = {"/hipbi/reference": "controller.rate", "/hipbi/temperatures": "planner.rate",
            "/joint_states": "sim.rate"}
 
@@ -45,14 +50,16 @@ def _window_rate(times, t0, t1):
     return (t.size - 1) / (t[-1] - t[0])
 
 
-@pytest.mark.parametrize("scenario, seed", [("box", 0), ("maze", 3)])
-def test_seeded_planar_episode_over_dds_reaches_goal_and_bag_reads_back(tmp_path, scenario, seed):
+@pytest.mark.parametrize("scenario, seed", [("box", 0), ("maze", 3), ("panda_dynamic", 0)])
+def test_seeded_episode_over_dds_reaches_goal_and_bag_reads_back(tmp_path, scenario, seed):
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
 
+    panda = scenario.startswith("panda")
+    rates = PANDA_RATES if panda else RATES
     out = str(tmp_path / "run")
-    s = run(scenario, seed, out, duration=60.0,
-            overrides=[f"{k}:={v}" for k, v in RATES.items()] + EXTRA)
+    s = run(scenario, seed, out, duration=90.0,
+            overrides=[f"{k}:={v}" for k, v in rates.items()] + ([] if panda else EXTRA))
     assert s["finished"], s["stop_reason"]
     assert s["success"] and s["safe"] and s["collisions"] == 0, s
     assert all(c == 0 for c in s["exit_codes"].values()), s["exit_codes"]
@@ -93,7 +100,7 @@ def test_seeded_planar_episode_over_dds_reaches_goal_and_bag_reads_back(tmp_path
     assert counts["/joint_states"] >= steps
     for topic, key in STAMPED.items():
         achieved = _window_rate(times[topic], t0, t1)
-        assert abs(achieved - RATES[key]) <= 0.1 * RATES[key], (topic, achieved)
+        assert abs(achieved - rates[key]) <= 0.1 * rates[key], (topic, achieved)
     # The command goes out in the same tick as the reference: equal counts over the episode
     # (recorder log times; both topics go through the same recorder).
     l0, l1 = ev["start"][3], ev["done"][3]
@@ -101,7 +108,7 @@ def test_seeded_planar_episode_over_dds_reaches_goal_and_bag_reads_back(tmp_path
                     for t in ("/hipbi/command", "/hipbi/reference"))
     assert abs(n_cmd - n_ref) <= max(5, 0.02 * n_ref), (n_cmd, n_ref)
     beta = np.array(betas)
-    assert names and len(names) == beta.shape[1] == 5
+    assert names and len(names) == beta.shape[1] == (8 if panda else 5)
     assert np.all(np.isfinite(beta)) and np.all(beta >= 0)
     assert np.allclose(beta.sum(axis=1), 1.0, atol=1e-6)
 
@@ -115,6 +122,6 @@ def test_seeded_planar_episode_over_dds_reaches_goal_and_bag_reads_back(tmp_path
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         for _schema, _channel, _message, msg in reader.iter_decoded_messages(
                 topics=["/joint_states"]):
-            assert list(msg.name) == ["x", "y"]
+            assert list(msg.name) == (PANDA_JOINTS if panda else ["x", "y"])
             n += 1
     assert n == counts["/joint_states"]

@@ -49,7 +49,7 @@ import tempfile
 import threading
 import time
 from dataclasses import replace
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -248,7 +248,8 @@ def _vm_hwm_mb(pid: int) -> Optional[float]:
 
 
 def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "maze",
-                world_ctx=None, rate: float = 1000.0, with_planner: bool = True) -> dict:
+                world_ctx=None, rate: float = 1000.0, with_planner: bool = True,
+                controller_args: Sequence[str] = ()) -> dict:
     """Real controller (+ planner) node processes around a minimal 1 kHz bridge in this process.
 
     The bridge publishes ``/joint_states`` at ``rate`` whose first joint carries a tag,
@@ -302,7 +303,8 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
               "-p", "diagnostics.period:=1.0", *extra_common]
     specs = {"controller": ("hipbi_ros.nodes.controller",
                             ["-p", f"controller.rate:={rate}",
-                             "-p", "controller.command_mode:=position"], 0)}
+                             "-p", "controller.command_mode:=position",
+                             *controller_args], 0)}
     if with_planner:
         specs["planner"] = ("hipbi_ros.nodes.planner", ["-p", "planner.rate:=10.0"], 5)
     os.makedirs(log_dir, exist_ok=True)

@@ -1,6 +1,8 @@
 """Controller node (fast loop): the blended RMP action at a fixed rate, behind the fail-safe rules.
 
-At every tick (``controller.rate``, absolute-deadline pacing) it takes the latest joint state,
+At every tick (``controller.rate``, absolute-deadline pacing; with ``controller.tick_on_state``
+also at once on each fresh joint state, the schedule re-phased to it) it takes the latest joint
+state,
 the world predicted to now and the latest temperatures, and asks
 :class:`~hipbi_ros.core.safety.Supervisor` for the command: the blended action
 ``a = policy.action(q, qd, ctx, beta)`` (paper Eq. 1) in NORMAL mode, with fallback
@@ -32,6 +34,7 @@ Stale obstacles are never dropped: they are held at their last predicted positio
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 
@@ -93,6 +96,8 @@ class Controller(Node):
         self.ref_state_count = -1
         self.loop = DeadlineLoop(p["controller.rate"], self.tick, "controller", log_errors(self),
                                  alive=self.context.ok)
+        if p["controller.tick_on_state"]:
+            self.inputs.on_state = self.loop.kick
         self.loop.start()
         self.get_logger().info(
             f"controller: {p['scenario']} at {p['controller.rate']:g} Hz, "
@@ -129,6 +134,8 @@ class Controller(Node):
                 self.inputs.time_scale = self.ts
                 self.inputs.limits = self.limits
                 self.inputs.config = self.safety
+                self.inputs.on_state = (self.loop.kick if self.params["controller.tick_on_state"]
+                                        else None)
 
     # ------------------------------------------------------------------ inputs
 
@@ -256,6 +263,7 @@ class Controller(Node):
             "target_rate_hz": float(self.params["controller.rate"]),
             "ticks": self.meter.count,
             "overruns": self.loop.overruns,
+            "ticks_on_state": self.loop.kicks,
             "compute_ms_mean": self.meter.mean_ms(),
             "compute_ms_max": self.meter.max_ms(),
             "state_to_command_ms_mean": self.latency.mean_ms(),
@@ -281,6 +289,9 @@ class Controller(Node):
 
 
 def main(args=None):
+    # A thread waiting for the GIL gets it after at most this long (CPython default 5 ms):
+    # the tick thread must not wait out the executor thread's message handling.
+    sys.setswitchinterval(2e-4)
     # Own SIGINT / SIGTERM handling: the controller must still publish while it brakes to
     # rest; rclpy's default handler would invalidate the context at once.
     init_or_exit("controller", args, signal_handler_options=SignalHandlerOptions.NO)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 from sensor_msgs.msg import JointState, PointCloud2
@@ -54,6 +54,7 @@ class WorldInputs:
         self.config = config or SafetyConfig()
         self.state: Optional[conv.JointSample] = None
         self.state_count = 0
+        self.on_state: Optional[Callable[[], None]] = None  # called after each accepted state
         self.goal = None
         self.spheres = None
         self.boxes = None
@@ -110,6 +111,9 @@ class WorldInputs:
             self.state_count += 1
         except HipbiError as e:
             self.reject(topics.JOINT_STATES, e)
+            return
+        if self.on_state is not None:
+            self.on_state()
 
     def goal_callback(self, msg: PointCloud2) -> None:
         try:

@@ -52,6 +52,9 @@ NODE_PARAMETERS = {
     "sim.frame_id": NodeParameter("world", "frame of the goal, obstacle and marker topics."),
     "controller.rate": NodeParameter(500.0, "controller tick rate [Hz] (Panda FCI: 1000).",
                                      1.0, 5000.0),
+    "controller.tick_on_state": NodeParameter(
+        True, "tick at once on every fresh joint state (then on at controller.rate from it), "
+        "so a state's command goes out without waiting for the next period."),
     "controller.command_mode": NodeParameter(
         "velocity", "what the command topic carries: integrated joint velocities or "
         "positions (ros2_control forward_velocity/position controller).",

@@ -37,6 +37,8 @@ class DeadlineLoop:
         self.overruns = 0
         self.errors = 0
         self._stop = threading.Event()
+        self._kick = threading.Event()
+        self.kicks = 0
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
     def start(self) -> None:
@@ -49,6 +51,14 @@ class DeadlineLoop:
 
     def set_rate(self, rate: float) -> None:
         self.period = 1.0 / float(rate)
+
+    def kick(self) -> None:
+        """Tick now instead of at the next deadline, and re-phase the schedule to now.
+
+        The controller kicks on every fresh joint state: the command for it goes out at once
+        (like ros2_control's read - update - write), not up to one period later.
+        """
+        self._kick.set()
 
     def _run(self) -> None:
         deadline = time.monotonic()
@@ -68,7 +78,10 @@ class DeadlineLoop:
             deadline += self.period
             delay = deadline - time.monotonic()
             if delay > 0:
-                time.sleep(delay)
+                if self._kick.wait(delay):
+                    self.kicks += 1
+                    deadline = time.monotonic()
+                self._kick.clear()
             elif delay < -self.period or not self.catch_up:
                 # Late: restart the schedule from now rather than burst to catch up (with
                 # catch_up, up to one period of lateness is made up to hold the rate).
