@@ -29,7 +29,7 @@ demo: setup
 	$(PY) -m hipbi_ros.demo --scenario $(SCENARIO) --seed $(SEED) --out $(OUT)
 
 test: setup
-	$(PY) -m pytest -q -m "not live_flaky"
+	$(PY) -m pytest -q
 
 test-faults: setup
 	$(PY) -m pytest -q test/test_core_safety.py test/test_fault_*.py

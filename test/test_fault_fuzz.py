@@ -85,13 +85,14 @@ def test_every_generated_malformed_message_is_rejected_and_counted(controller, t
         assert controller.inputs.rejected_values()[key] >= 60
 
 
-@pytest.mark.live_flaky  # make test-faults only: see setup.cfg and README "Fail-safe"
 def test_malformed_messages_at_high_rate_on_every_input_do_not_disturb_an_episode(tmp_path):
-    # Maze seed 3 (like the planner-kill test): the live box episode at these test rates
-    # (plans 1 s apart) can collide without any fault - the planner lowers box avoidance to
-    # its floor while the forecast misses the box reversing (seen twice on clean-clone CI,
-    # README "Fail-safe", known gaps) - which would hide what this test is about.
-    stack = F.Stack(tmp_path, "maze", 3, DOMAIN_LIVE, F.RATES)
+    # Maze seed 3 with its circles at rest: the fuzz must be the only disturbance. With moving
+    # obstacles a live episode at these test rates (plans 0.5 s apart) can collide without any
+    # fault injected - on clean-clone CI once in the box (the forecast missed the box
+    # reversing) and once in this maze, with only the planner's own temperatures in force
+    # (README "Fail-safe", known gaps) - which would hide what this test is about. The fuzzed
+    # obstacle messages still carry velocities.
+    stack = F.Stack(tmp_path, "maze", 3, DOMAIN_LIVE, F.RATES + ["world.moving_fraction:=0.0"])
     probe = F.Probe(F.ros_env(DOMAIN_LIVE))
     fuzz = subprocess.Popen(
         [F.PY, F.HERE, "fuzz", "--scenario", "maze", "--rate", "100", "--duration", "60",
