@@ -4,7 +4,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= 42
 PY := .venv/bin/python
 PIP := .venv/bin/pip
-DEPS := "ros-jazzy-rclpy[fastrtps]" ros-jazzy-common-interfaces numpy scipy pin pybullet \
+DEPS := "ros-jazzy-rclpy[fastrtps]" ros-jazzy-common-interfaces numpy numba scipy pin pybullet \
 	rosbags pyyaml matplotlib tqdm pytest hypothesis mcap mcap-ros2-support \
 	colcon-core colcon-ros colcon-python-setup-py colcon-common-extensions ros-jazzy-ament-package
 OUT ?= runs/demo-$(shell date +%Y%m%d-%H%M%S)
@@ -20,7 +20,9 @@ SEED ?= 0
 	python3 -m venv .venv
 	$(PIP) install -q --disable-pip-version-check $(DEPS) 2>&1 | grep -v "^WARNING: Location" || true
 	$(PIP) install -q --disable-pip-version-check --no-deps -e . 2>&1 | grep -v "^WARNING: Location" || true
-	$(PY) -c "import rclpy, pinocchio, pybullet, rosbags, numpy, scipy"
+	$(PY) -c "import rclpy, pinocchio, pybullet, rosbags, numpy, numba, scipy"
+	# Compile the Panda kernels once now (numba caches them), not on the first control tick.
+	$(PY) -c "from hipbi_ros.core import fast; print('numba kernels ready in %.1f s' % fast.warm_up())"
 	touch $@
 
 setup: .venv/.installed

@@ -98,6 +98,7 @@ def simulate(
     dt: float,
     substeps: int = 1,
     fc: Forecast = None,
+    kinematics: Optional[Callable] = None,
 ) -> Trajectory:
     """Roll a batch forward.
 
@@ -114,7 +115,10 @@ def simulate(
         dt: look-ahead step [s or world steps].
         substeps: integration steps per look-ahead step.
         fc: precomputed :func:`forecast` of ``ctx`` (computed here when None).
+        kinematics: ``kinematics(q, qd) -> Kinematics`` for the points the cost needs
+            (default ``model.kinematics``; the policy's compiled one when it has it).
     """
+    kinematics = model.kinematics if kinematics is None else kinematics
     if fc is None:
         fc = forecast(ctx, horizon, dt, substeps)
     K, n = q0.shape
@@ -138,10 +142,10 @@ def simulate(
         qs[:, k] = q
         qds[:, k] = qd
     if len(step_points) == horizon - 1:
-        kin = model.kinematics(q, qd)  # the last step's end
+        kin = kinematics(q, qd)  # the last step's end
         points = np.stack(step_points + [kin.points], axis=1)  # (K, H, P, d)
     else:
-        kin = model.kinematics(qs.reshape(K * horizon, n), qds.reshape(K * horizon, n))
+        kin = kinematics(qs.reshape(K * horizon, n), qds.reshape(K * horizon, n))
         P, d = kin.points.shape[1:]
         points = kin.points.reshape(K, horizon, P, d)
     return Trajectory(points, qs, qds, kin.radii, fc.end_contexts, logdet, fc)

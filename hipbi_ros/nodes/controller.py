@@ -53,7 +53,12 @@ from hipbi_ros.core.safety import Limits, Mode, Supervisor
 from hipbi_ros.nodes import conversions as conv
 from hipbi_ros.nodes import qos, topics
 from hipbi_ros.nodes.inputs import WorldInputs, workspace_dim
-from hipbi_ros.nodes.lifecycle import create_or_exit, init_or_exit, install_stop_handlers
+from hipbi_ros.nodes.lifecycle import (
+    create_or_exit,
+    init_or_exit,
+    install_stop_handlers,
+    warm_up_policy,
+)
 from hipbi_ros.nodes.params import ScenarioParameters, floor_height, safety_config, time_scale
 from hipbi_ros.nodes.timing import DeadlineLoop, Meter, age_ms, diagnostic_array, log_errors
 
@@ -75,6 +80,7 @@ class Controller(Node):
         self.stop_requested = 0.0  # monotonic time of the stop request (0: none)
         self.stopped = threading.Event()
         self.configure(self.params.scenario)
+        warm_up_policy(self, self.policy)
         p = self.params
         self.inputs = WorldInputs(self, self.model.joint_names, self.dim, self.ts,
                                   floor_height(p.values), self.limits, self.safety)

@@ -161,3 +161,15 @@ def spin_node(name: str, factory: Callable, args=None) -> None:
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def warm_up_policy(node, policy) -> None:
+    """Compile (or load from numba's cache) the policy's kernels before the first tick or
+    plan, so that no tick pays for it; log which path serves the policy and what it cost."""
+    from hipbi_ros.core import fast
+
+    if policy.fast_path() is None:
+        node.get_logger().info(f"policy: numpy path ({policy.fast_reason or 'asked for'})")
+        return
+    seconds = fast.warm_up()
+    node.get_logger().info(f"policy: compiled path, kernels ready in {seconds:.2f} s")

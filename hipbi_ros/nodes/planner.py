@@ -30,7 +30,7 @@ from hipbi_ros.core.safety import Limits, age
 from hipbi_ros.nodes import conversions as conv
 from hipbi_ros.nodes import qos, topics
 from hipbi_ros.nodes.inputs import WorldInputs, workspace_dim
-from hipbi_ros.nodes.lifecycle import spin_node
+from hipbi_ros.nodes.lifecycle import spin_node, warm_up_policy
 from hipbi_ros.nodes.params import ScenarioParameters, floor_height, safety_config, time_scale
 from hipbi_ros.nodes.timing import DeadlineLoop, Meter, diagnostic_array, log_errors
 
@@ -45,6 +45,7 @@ class Planner(Node):
         self.last_cost = float("nan")
         self.skipped_stale = 0
         self.configure(self.params.scenario)
+        warm_up_policy(self, self.policy)
         p = self.params
         self.inputs = WorldInputs(self, self.policy.model.joint_names, self.dim, self.ts,
                                   floor_height(p.values), Limits.of_model(self.policy.model),

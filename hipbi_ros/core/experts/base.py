@@ -18,6 +18,17 @@ import numpy as np
 
 from hipbi_ros.core.types import Context, Kinematics, Pullback, TaskGaussian, TaskMap
 
+_EPOCH = [0]
+
+
+def params_epoch() -> int:
+    """A counter that grows whenever any expert's attribute is assigned.
+
+    Compiled paths that read expert parameters once (:mod:`hipbi_ros.core.fast`) compare it
+    to know when to read them again.
+    """
+    return _EPOCH[0]
+
 
 class Expert(ABC):
     """One reactive expert. Subclasses implement :meth:`task_map` and :meth:`gaussian`.
@@ -27,6 +38,10 @@ class Expert(ABC):
     """
 
     name: str = "expert"
+
+    def __setattr__(self, name, value):
+        super().__setattr__(name, value)
+        _EPOCH[0] += 1
 
     @abstractmethod
     def task_map(self, kin: Kinematics, ctx: Context) -> TaskMap:

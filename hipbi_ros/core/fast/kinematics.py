@@ -17,6 +17,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+#: Joints of the Panda: a compile-time constant, so that the loops over joints unroll.
+NQ = 7
+
 
 @njit(cache=True, fastmath=False)
 def cross_into(a0, a1, a2, b0, b1, b2, out, i):
@@ -44,7 +47,8 @@ def panda_kinematics(q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_jo
         jac: (K, P, 3, n) output Jacobians [m/rad].
         acc: (K, P, 3) output ``Jdot qdot`` [m/s^2].
     """
-    K, n = q.shape
+    K = q.shape[0]
+    n = NQ
     P = point_joint.shape[0]
     R = np.zeros((n + 1, 3, 3))
     o = np.zeros((n + 1, 3))

@@ -15,7 +15,7 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
-from hipbi_ros.core.blending import blend_unchecked, check_beta
+from hipbi_ros.core.blending import check_beta
 from hipbi_ros.core.exceptions import ConfigError, check_choice, check_finite, check_range
 from hipbi_ros.core.planners.distributions import DirichletSchedule
 from hipbi_ros.core.planners.icem import ICEM, ICEMConfig
@@ -149,25 +149,20 @@ class HiPBIPlanner:
         N = samples.shape[0]
         S, H = cfg.segments, cfg.horizon
         want_logdet = self.cost.lambda_pi != 0
-        model, ridge = self.policy.model, self.policy.ridge
+        policy = self.policy
 
         eff = self.effective(samples)
         check_beta(eff.reshape(-1, eff.shape[-1]), eff.shape[-1], N * S)
+        # One contiguous (N, E) block per segment, not a strided view per integration step.
+        seg = [np.ascontiguousarray(eff[:, i]) for i in range(S)]
 
         def action(k, qk, qdk, ctx_k):
-            beta = eff[:, k * S // H]
-            kin = model.kinematics(qk, qdk)
-            pb = self.policy.pullbacks_at(kin, ctx_k)
-            a = model.clip_acceleration(blend_unchecked(pb, beta, ridge))
-            ld = None
-            if want_logdet:
-                A = np.einsum("ke,kenm->knm", beta, pb.A) + 1e-9 * np.eye(model.dof)
-                ld = np.linalg.slogdet(A)[1]
-            return a, ld, kin  # simulate reuses kin.points for the cost
+            # simulate reuses the step's kinematics points for the cost.
+            return policy.step(qk, qdk, ctx_k, seg[k * S // H], want_logdet)
 
         traj = simulate(
-            model, np.repeat(q, N, 0), np.repeat(qd, N, 0), ctx, action, H, cfg.dt, cfg.substeps,
-            fc,
+            policy.model, np.repeat(q, N, 0), np.repeat(qd, N, 0), ctx, action, H, cfg.dt,
+            cfg.substeps, fc, kinematics=policy.kinematics,
         )
         return self.cost(traj)
 

@@ -1,0 +1,61 @@
+"""Compiled (numba) fast path of the Panda policy; the numpy code stays the reference.
+
+:mod:`~hipbi_ros.core.fast.kinematics`, :mod:`~hipbi_ros.core.fast.experts` and
+:mod:`~hipbi_ros.core.fast.blend` port ``PandaModel.kinematics``, the eight experts' pull-backs
+and ``blend_unchecked`` + ``clip_acceleration`` term by term (``@njit(cache=True,
+fastmath=False)``); :mod:`~hipbi_ros.core.fast.panda` packs a model and its experts for them.
+:class:`~hipbi_ros.core.policy.BlendedPolicy` uses it by itself when it applies (see its
+``fast`` field and the ``HIPBI_FAST`` environment variable).
+
+The first call of a kernel in a fresh install compiles it (seconds); later processes load
+it from numba's cache (``__pycache__``, or ``NUMBA_CACHE_DIR``). :func:`warm_up` does either
+up front, so that the first control tick does not.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Optional
+
+#: Environment switch: ``HIPBI_FAST=0`` keeps every policy on the numpy reference.
+ENV_SWITCH = "HIPBI_FAST"
+
+_IMPORT: list = []  # [error or None], filled by the first available() (numba loads slowly)
+
+
+def available() -> bool:
+    """Whether numba imports (the fast path can be used at all); imports it once."""
+    if not _IMPORT:
+        try:
+            import numba  # noqa: F401
+
+            _IMPORT.append(None)
+        except ImportError as e:  # pragma: no cover - depends on the install
+            _IMPORT.append(f"{type(e).__name__}: {e}")
+    return _IMPORT[0] is None
+
+
+def import_error() -> Optional[str]:
+    """Why numba did not import; None when it did."""
+    available()
+    return _IMPORT[0]
+
+
+def env_enabled() -> bool:
+    """False when the environment asks for the reference path (``HIPBI_FAST=0``/``false``)."""
+    return os.environ.get(ENV_SWITCH, "1").strip().lower() not in ("0", "false", "no", "off")
+
+
+def warm_up() -> float:
+    """Compile or load every kernel now, on tiny inputs; returns the seconds it took.
+
+    A no-op returning 0.0 when numba is not importable. Nodes call it at start-up.
+    """
+    if not available():
+        return 0.0
+    from hipbi_ros.core.fast.panda import warm_up_kernels
+
+    t0 = time.perf_counter()
+    warm_up_kernels()
+    return time.perf_counter() - t0

@@ -1,0 +1,335 @@
+"""Compiled pull-backs of the Panda's eight experts (numba ports of ``core/experts``).
+
+Each kernel adds an expert's ``A = J^T Lambda J`` (K, n, n) and ``b = J^T Lambda (mu - Jdot
+qdot)`` (K, n) into zeroed output slices, with the formulas of its numpy class term by term
+(the reference and the spec): :class:`~hipbi_ros.core.experts.goal.GoalAttractor`, the
+distance experts of :mod:`hipbi_ros.core.experts.distance` (spheres, boxes, floor, self
+collision, joint limits) with their shared barrier Gaussian, and
+:class:`~hipbi_ros.core.experts.damping.Damping` (velocity limits are a damping). Distance rows
+count where the reference counts them, ``not (s >= r_w)``, so that a NaN clearance reaches the
+solve as in numpy. ``np.maximum`` / ``np.minimum`` propagate NaN; so do :func:`nmax` and
+:func:`nmin` (Python's ``max`` / ``min`` would not).
+
+Parameter layout (built by :mod:`hipbi_ros.core.fast.panda`): ``kinds`` (E,) expert kind codes
+``GOAL`` ...; ``fpar`` (E, F) scalars (:data:`DIST_FIELDS`, :data:`GOAL_FIELDS`,
+:data:`DAMP_FIELDS` order); ``vpar`` (E, 2, n) vectors (joint limits ``q_min``, ``q_max``;
+damping ``v_max``); ``span`` (E, 2) a slice of ``idx`` (E, 2) with the expert's point indices
+(or pair indices, two per pair).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+GOAL, SPHERES, BOXES, FLOOR, SELF_COLLISION, JOINT_LIMITS, DAMPING = range(7)
+#: ``fpar`` columns of the distance experts.
+DIST_FIELDS = ("weight", "r_w", "gain", "length", "damping", "sigma_v", "gate_eps", "max_metric")
+#: ``fpar`` columns of the goal attractor.
+GOAL_FIELDS = ("gain", "damping", "softness", "w_far", "w_near", "sigma")
+#: ``fpar`` columns of damping / velocity limits (then 1.0 if ``v_max`` is set, else 0.0).
+DAMP_FIELDS = ("gain", "weight", "ratio", "limit_gain", "limit_weight")
+#: ``barrier_weight``'s default ``s_eps`` (the experts never pass another).
+S_EPS = 1e-3
+LOGE2 = math.log(2.0)
+#: Joints of the Panda: a compile-time constant, so that the 7 x 7 loops unroll.
+NQ = 7
+
+
+@njit(cache=True, fastmath=False)
+def nmax(a, b):
+    """``np.maximum`` of two floats (NaN if either is NaN)."""
+    if a != a or b != b:
+        return math.nan
+    return a if a >= b else b
+
+
+@njit(cache=True, fastmath=False)
+def nmin(a, b):
+    """``np.minimum`` of two floats (NaN if either is NaN)."""
+    if a != a or b != b:
+        return math.nan
+    return a if a <= b else b
+
+
+@njit(cache=True, fastmath=False)
+def logaddexp0(y):
+    """``np.logaddexp(0.0, y)``, with numpy's branches."""
+    if y == 0.0:
+        return LOGE2
+    tmp = -y
+    if tmp > 0:
+        return math.log1p(math.exp(-tmp))
+    if tmp <= 0:
+        return y + math.log1p(math.exp(tmp))
+    return tmp
+
+
+@njit(cache=True, fastmath=False)
+def barrier_gaussian(s, sd, jdq, fp):
+    """The distance experts' 1-D Gaussian (``DistanceExpert.gaussian``) of one row.
+
+    Args:
+        s: clearance [m or rad]; sd: its rate; jdq: ``Jdot qdot`` of the row.
+        fp: the expert's ``fpar`` row (:data:`DIST_FIELDS`).
+
+    Returns:
+        (lam, lam * (mu - jdq)): the metric and the row's weight in ``b``.
+    """
+    weight, r_w, gain, length, damping, sigma_v, gate_eps, max_metric = (
+        fp[0], fp[1], fp[2], fp[3], fp[4], fp[5], fp[6], fp[7])
+    s = nmax(s, 1e-4 * r_w)
+    x = s / r_w
+    bw = nmax(0.0, 1.0 - x) ** 2 / nmax(x, S_EPS)
+    v = nmin(sd, 0.0)
+    gate = gate_eps + 1.0 - math.exp(-(v * v) / (2.0 * sigma_v * sigma_v))
+    lam = nmin(weight * bw * gate, max_metric)
+    closeness = nmax(s / length, 0.1)
+    mu = gain * math.exp(-s / length) - damping * nmin(sd, 0.0) / closeness
+    return lam, lam * (mu - jdq)
+
+
+@njit(cache=True, fastmath=False)
+def add_row(A, b, k, js, lam, lr):
+    """``A[k] += js^T lam js``, ``b[k] += lr js`` for one 1-D task row ``js`` (7,)."""
+    ljs = np.empty(NQ)
+    for j in range(NQ):
+        ljs[j] = lam * js[j]  # the reference's ``Lambda J``
+    for i in range(NQ):
+        for j in range(NQ):
+            A[k, i, j] += js[i] * ljs[j]
+        b[k, i] += lr * js[i]
+
+
+@njit(cache=True, fastmath=False)
+def row_terms(jac, acc, k, p, n0, n1, n2, js):
+    """``js = n^T J_p`` (into ``js``) and ``n^T Jdot_p qdot`` for point ``p`` of state ``k``."""
+    for c in range(NQ):
+        js[c] = n0 * jac[k, p, 0, c] + n1 * jac[k, p, 1, c] + n2 * jac[k, p, 2, c]
+    return n0 * acc[k, p, 0] + n1 * acc[k, p, 1] + n2 * acc[k, p, 2]
+
+
+@njit(cache=True, fastmath=False)
+def goal_pullback(fp, point, pts, pv, jac, acc, goal, goal_vel, A, b):
+    """:class:`GoalAttractor`: soft-normalised damped attractor, isotropic metric."""
+    gain, damping, softness, w_far, w_near, sigma = fp[0], fp[1], fp[2], fp[3], fp[4], fp[5]
+    K = jac.shape[0]
+    e = np.empty(3)
+    wr = np.empty(3)
+    for k in range(K):
+        for d in range(3):
+            e[d] = pts[k, point, d] - goal[d]
+        z = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+        h = z + logaddexp0(-2.0 * softness * z) / softness
+        r2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+        w = w_far + (w_near - w_far) * math.exp(-r2 / (2 * sigma ** 2))
+        for d in range(3):
+            mu = -gain * (e[d] / h) - damping * (pv[k, point, d] - goal_vel[d])
+            wr[d] = w * (mu - acc[k, point, d])
+        for i in range(NQ):
+            for j in range(NQ):
+                v = 0.0
+                for d in range(3):
+                    v += jac[k, point, d, i] * (w * jac[k, point, d, j])
+                A[k, i, j] = v
+            v = 0.0
+            for d in range(3):
+                v += wr[d] * jac[k, point, d, i]
+            b[k, i] = v
+
+
+@njit(cache=True, fastmath=False)
+def spheres_pullback(fp, points, pts, pv, jac, acc, radii, centers, sph_r, sph_v, A, b):
+    """:class:`SphereAvoidance` over the rows within ``r_w`` (and NaN rows)."""
+    r_w = fp[1]
+    K = jac.shape[0]
+    M = centers.shape[0]
+    js = np.empty(NQ)
+    for k in range(K):
+        for ii in range(points.shape[0]):
+            p = points[ii]
+            for m in range(M):
+                d0 = pts[k, p, 0] - centers[m, 0]
+                d1 = pts[k, p, 1] - centers[m, 1]
+                d2 = pts[k, p, 2] - centers[m, 2]
+                dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+                s = dist - sph_r[m] - radii[p]
+                if s >= r_w:
+                    continue
+                safe = nmax(dist, 1e-9)
+                n0, n1, n2 = d0 / safe, d1 / safe, d2 / safe
+                w0 = pv[k, p, 0] - sph_v[m, 0]
+                w1 = pv[k, p, 1] - sph_v[m, 1]
+                w2 = pv[k, p, 2] - sph_v[m, 2]
+                nw = n0 * w0 + n1 * w1 + n2 * w2
+                curv = (w0 * w0 + w1 * w1 + w2 * w2 - nw * nw) / safe
+                jdq = row_terms(jac, acc, k, p, n0, n1, n2, js) + curv
+                lam, lr = barrier_gaussian(s, nw, jdq, fp)
+                add_row(A, b, k, js, lam, lr)
+
+
+@njit(cache=True, fastmath=False)
+def boxes_pullback(fp, points, pts, pv, jac, acc, radii, centers, half, box_v, A, b):
+    """:class:`BoxAvoidance`: signed box distance, the normal of ``geometry.box_normal``."""
+    r_w = fp[1]
+    K = jac.shape[0]
+    B = centers.shape[0]
+    js = np.empty(NQ)
+    rel = np.empty(3)
+    u = np.empty(3)
+    out = np.empty(3)
+    nrm = np.empty(3)
+    for k in range(K):
+        for ii in range(points.shape[0]):
+            p = points[ii]
+            for m in range(B):
+                for d in range(3):
+                    rel[d] = pts[k, p, d] - centers[m, d]
+                    u[d] = abs(rel[d]) - half[m, d]
+                    out[d] = nmax(u[d], 0.0)
+                out_norm = math.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2])
+                umax = nmax(nmax(u[0], u[1]), u[2])
+                s = (umax if umax < 0 else out_norm) - radii[p]
+                if s >= r_w:
+                    continue
+                # argmax of u: the first maximum, or the first NaN (numpy's rule).
+                kmax = 0
+                for d in range(3):
+                    if u[d] != u[d]:
+                        kmax = d
+                        break
+                    if u[d] > u[kmax]:
+                        kmax = d
+                inside = umax < 0 or out_norm < 1e-12
+                den = nmax(out_norm, 1e-12)
+                for d in range(3):
+                    sgn = 1.0 if rel[d] >= 0 else -1.0
+                    if inside:
+                        nrm[d] = sgn * (1.0 if d == kmax else 0.0)
+                    else:
+                        nrm[d] = sgn * out[d] / den
+                w0 = pv[k, p, 0] - box_v[m, 0]
+                w1 = pv[k, p, 1] - box_v[m, 1]
+                w2 = pv[k, p, 2] - box_v[m, 2]
+                sd = nrm[0] * w0 + nrm[1] * w1 + nrm[2] * w2
+                jdq = row_terms(jac, acc, k, p, nrm[0], nrm[1], nrm[2], js) + 0.0
+                lam, lr = barrier_gaussian(s, sd, jdq, fp)
+                add_row(A, b, k, js, lam, lr)
+
+
+@njit(cache=True, fastmath=False)
+def floor_pullback(fp, points, pts, pv, jac, acc, radii, height, A, b):
+    """:class:`FloorAvoidance`: clearance above ``z = height``, normal ``e_z``."""
+    r_w = fp[1]
+    K = jac.shape[0]
+    js = np.empty(NQ)
+    for k in range(K):
+        for ii in range(points.shape[0]):
+            p = points[ii]
+            s = pts[k, p, 2] - height - radii[p]
+            if s >= r_w:
+                continue
+            jdq = row_terms(jac, acc, k, p, 0.0, 0.0, 1.0, js) + 0.0
+            lam, lr = barrier_gaussian(s, pv[k, p, 2], jdq, fp)
+            add_row(A, b, k, js, lam, lr)
+
+
+@njit(cache=True, fastmath=False)
+def self_collision_pullback(fp, pairs, pts, pv, jac, acc, radii, A, b):
+    """:class:`SelfCollisionAvoidance` over the pairs within reach, ``pairs`` (2Q,) flat."""
+    r_w = fp[1]
+    K = jac.shape[0]
+    Q = pairs.shape[0] // 2
+    js = np.empty(NQ)
+    for k in range(K):
+        for qq in range(Q):
+            pa = pairs[2 * qq]
+            pb = pairs[2 * qq + 1]
+            d0 = pts[k, pa, 0] - pts[k, pb, 0]
+            d1 = pts[k, pa, 1] - pts[k, pb, 1]
+            d2 = pts[k, pa, 2] - pts[k, pb, 2]
+            reach = r_w + radii[pa] + radii[pb]
+            if not (d0 * d0 + d1 * d1 + d2 * d2 < reach * reach):
+                continue
+            dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            safe = nmax(dist, 1e-9)
+            n0, n1, n2 = d0 / safe, d1 / safe, d2 / safe
+            w0 = pv[k, pa, 0] - pv[k, pb, 0]
+            w1 = pv[k, pa, 1] - pv[k, pb, 1]
+            w2 = pv[k, pa, 2] - pv[k, pb, 2]
+            nw = n0 * w0 + n1 * w1 + n2 * w2
+            curv = (w0 * w0 + w1 * w1 + w2 * w2 - nw * nw) / safe
+            for c in range(NQ):
+                js[c] = (n0 * (jac[k, pa, 0, c] - jac[k, pb, 0, c])
+                         + n1 * (jac[k, pa, 1, c] - jac[k, pb, 1, c])
+                         + n2 * (jac[k, pa, 2, c] - jac[k, pb, 2, c]))
+            jdq = (n0 * (acc[k, pa, 0] - acc[k, pb, 0]) + n1 * (acc[k, pa, 1] - acc[k, pb, 1])
+                   + n2 * (acc[k, pa, 2] - acc[k, pb, 2])) + curv
+            lam, lr = barrier_gaussian(dist - radii[pa] - radii[pb], nw, jdq, fp)
+            add_row(A, b, k, js, lam, lr)
+
+
+@njit(cache=True, fastmath=False)
+def joint_limits_pullback(fp, q_min, q_max, q, qd, A, b):
+    """:class:`JointLimitAvoidance`: rows ``q - q_min`` (J = e_j) and ``q_max - q`` (-e_j)."""
+    K = q.shape[0]
+    for k in range(K):
+        for j in range(NQ):
+            lam_lo, lr_lo = barrier_gaussian(q[k, j] - q_min[j], 1.0 * qd[k, j], 0.0, fp)
+            lam_hi, lr_hi = barrier_gaussian(q_max[j] - q[k, j], -1.0 * qd[k, j], 0.0, fp)
+            A[k, j, j] += lam_lo + lam_hi
+            b[k, j] += lr_lo - lr_hi
+
+
+@njit(cache=True, fastmath=False)
+def damping_pullback(fp, v_max, qd, A, b):
+    """:class:`Damping` (and :class:`VelocityLimits`): ``diag(w)``, ``w mu``."""
+    gain, weight, ratio, limit_gain, limit_weight, has_vmax = (
+        fp[0], fp[1], fp[2], fp[3], fp[4], fp[5])
+    K = qd.shape[0]
+    for k in range(K):
+        for j in range(NQ):
+            v = qd[k, j]
+            mu = -gain * v
+            w = weight
+            if has_vmax != 0.0:
+                soft = ratio * v_max[j]
+                over = nmax(abs(v) - soft, 0.0)
+                frac = over / nmax(v_max[j] - soft, 1e-9)
+                sgn = 0.0 if v == 0.0 else (1.0 if v > 0 else (-1.0 if v < 0 else v))
+                mu = mu - limit_gain * sgn * over
+                w = w + limit_weight * nmin(frac, 10.0) ** 2
+            A[k, j, j] = w
+            b[k, j] = w * mu
+
+
+@njit(cache=True, fastmath=False)
+def all_pullbacks(kinds, fpar, vpar, span, idx, pts, pv, jac, acc, q, qd, radii, goal,
+                  goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h,
+                  A, b):
+    """Every expert's pull-back into ``A`` (K, E, n, n) and ``b`` (K, E, n) (zeroed here)."""
+    A[:] = 0.0
+    b[:] = 0.0
+    for e in range(kinds.shape[0]):
+        kind = kinds[e]
+        sel = idx[span[e, 0]:span[e, 1]]
+        Ae = A[:, e]
+        be = b[:, e]
+        if kind == GOAL:
+            goal_pullback(fpar[e], sel[0], pts, pv, jac, acc, goal, goal_vel, Ae, be)
+        elif kind == SPHERES:
+            spheres_pullback(fpar[e], sel, pts, pv, jac, acc, radii, sph_c, sph_r, sph_v, Ae,
+                             be)
+        elif kind == BOXES:
+            boxes_pullback(fpar[e], sel, pts, pv, jac, acc, radii, box_c, box_h, box_v, Ae, be)
+        elif kind == FLOOR:
+            if has_floor:
+                floor_pullback(fpar[e], sel, pts, pv, jac, acc, radii, floor_h, Ae, be)
+        elif kind == SELF_COLLISION:
+            self_collision_pullback(fpar[e], sel, pts, pv, jac, acc, radii, Ae, be)
+        elif kind == JOINT_LIMITS:
+            joint_limits_pullback(fpar[e], vpar[e, 0], vpar[e, 1], q, qd, Ae, be)
+        elif kind == DAMPING:
+            damping_pullback(fpar[e], vpar[e, 0], qd, Ae, be)

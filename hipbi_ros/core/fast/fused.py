@@ -1,0 +1,35 @@
+"""One compiled call per evaluation: Panda kinematics, every pull-back, blend and clip.
+
+The controller's tick and each integration step of the planner's rollouts are a single call
+of :func:`panda_step` (the kernels of :mod:`~hipbi_ros.core.fast.kinematics`,
+:mod:`~hipbi_ros.core.fast.experts` and :mod:`~hipbi_ros.core.fast.blend` in sequence), so
+their Python dispatch is paid once.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from hipbi_ros.core.fast.blend import blend_solve
+from hipbi_ros.core.fast.experts import all_pullbacks
+from hipbi_ros.core.fast.kinematics import panda_kinematics
+
+
+@njit(cache=True, fastmath=False)
+def panda_step(q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joint, point_offset,
+               radii, kinds, fpar, vpar, span, idx, goal, goal_vel, sph_c, sph_r, sph_v,
+               box_c, box_h, box_v, has_floor, floor_h, beta, ridge, a_max, want_logdet,
+               pts, pv, jac, acc, A, b, a_out, logdet, status, A_sum, b_sum):
+    """Kinematics, pull-backs and the blended, clipped action of a batch of K states.
+
+    Arguments are those of :func:`panda_kinematics` (model constants, outputs ``pts``, ``pv``,
+    ``jac``, ``acc``), :func:`all_pullbacks` (expert table, context arrays, outputs ``A``
+    (K, E, n, n), ``b`` (K, E, n)) and :func:`blend_solve` (``beta`` (K, E), ``ridge``,
+    ``a_max``, outputs ``a_out`` (K, n), ``logdet`` (K,), ``status`` (K,), ``A_sum``,
+    ``b_sum``).
+    """
+    panda_kinematics(q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joint,
+                     point_offset, pts, pv, jac, acc)
+    all_pullbacks(kinds, fpar, vpar, span, idx, pts, pv, jac, acc, q, qd, radii, goal,
+                  goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h, A, b)
+    blend_solve(A, b, beta, ridge, a_max, want_logdet, a_out, logdet, status, A_sum, b_sum)

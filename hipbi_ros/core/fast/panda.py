@@ -1,0 +1,331 @@
+"""The compiled fast path of a :class:`PandaModel` with its experts.
+
+:class:`PandaFastPath` packs the model's kinematic constants and the experts' parameters into
+the flat arrays the numba kernels read (:mod:`~hipbi_ros.core.fast.experts` describes the
+layout), converts each :class:`Context` to arrays, and calls the kernels. It is built only for
+what the kernels compute exactly as the numpy reference: the model a :class:`PandaModel` and
+every expert exactly one of the eight classes of :mod:`hipbi_ros.core.experts.panda_set` with
+finite parameters and valid indices (:func:`unsupported_reason` says why not otherwise, and the
+policy then keeps the reference). Contexts the kernels do not cover (not 3-D) return None, and
+the caller evaluates the reference.
+
+Expert parameters are read when the path is built; :class:`~hipbi_ros.core.policy.
+BlendedPolicy` rebuilds it when any expert attribute is assigned (see
+:func:`hipbi_ros.core.experts.base.params_epoch`). Changing an expert's array in place (e.g.
+``expert.q_min[0] = ...``) is not seen.
+"""
+
+from __future__ import annotations
+
+import numbers
+from typing import NamedTuple, Optional
+
+import numpy as np
+
+from hipbi_ros.core.blending import solve_spd
+from hipbi_ros.core.experts.boxes import BoxAvoidance
+from hipbi_ros.core.experts.damping import Damping
+from hipbi_ros.core.experts.floor import FloorAvoidance
+from hipbi_ros.core.experts.goal import GoalAttractor
+from hipbi_ros.core.experts.joint_limits import JointLimitAvoidance
+from hipbi_ros.core.experts.self_collision import SelfCollisionAvoidance
+from hipbi_ros.core.experts.spheres import SphereAvoidance
+from hipbi_ros.core.experts.velocity_limits import VelocityLimits
+from hipbi_ros.core.fast import experts as kx
+from hipbi_ros.core.fast.experts import all_pullbacks
+from hipbi_ros.core.fast.fused import panda_step
+from hipbi_ros.core.fast.kinematics import panda_kinematics
+from hipbi_ros.core.types import Kinematics, Pullback
+
+#: Expert class -> kernel kind. Exact classes only: a subclass may change the math.
+KINDS = {
+    GoalAttractor: kx.GOAL,
+    SphereAvoidance: kx.SPHERES,
+    BoxAvoidance: kx.BOXES,
+    FloorAvoidance: kx.FLOOR,
+    SelfCollisionAvoidance: kx.SELF_COLLISION,
+    JointLimitAvoidance: kx.JOINT_LIMITS,
+    Damping: kx.DAMPING,
+    VelocityLimits: kx.DAMPING,
+}
+_F = 8  # fpar columns: the longest field list (DIST_FIELDS)
+
+
+class Unsupported(Exception):
+    """The fast path does not cover this model / expert configuration (message: why)."""
+
+
+class ModelConstants(NamedTuple):
+    """Kinematic constants of the Panda in kernel layout (see ``panda_kinematics``)."""
+
+    w_a: np.ndarray
+    w_b: np.ndarray
+    w_c: np.ndarray
+    w_t: np.ndarray
+    axis: np.ndarray
+    parents: np.ndarray
+    support: np.ndarray
+    point_joint: np.ndarray
+    point_offset: np.ndarray
+    radii: np.ndarray
+
+
+class ExpertTable(NamedTuple):
+    """Packed expert parameters: kinds (E,), fpar (E, 8), vpar (E, 2, n), span (E, 2), idx."""
+
+    kinds: np.ndarray
+    fpar: np.ndarray
+    vpar: np.ndarray
+    span: np.ndarray
+    idx: np.ndarray
+
+
+def _f64(x) -> np.ndarray:
+    """``x`` as a writable C-contiguous float64 array (one compiled signature per kernel)."""
+    a = np.ascontiguousarray(x, dtype=np.float64)
+    return a if a.flags.writeable else a.copy()
+
+
+def model_constants(model) -> ModelConstants:
+    """The constants of a :class:`PandaModel` (raises :class:`Unsupported` otherwise)."""
+    from hipbi_ros.core.models.panda import PandaModel
+
+    if type(model) is not PandaModel:
+        raise Unsupported(f"model: {type(model).__name__} is not a PandaModel")
+    W = model._W
+    return ModelConstants(
+        _f64(W[:, :, 0:3]), _f64(W[:, :, 3:6]), _f64(W[:, :, 6:9]), _f64(W[:, :, 9]),
+        _f64(model._axis), np.ascontiguousarray(model._parents, dtype=np.int64),
+        _f64(model._support), np.ascontiguousarray(model._point_joint, dtype=np.int64),
+        _f64(model._point_offset), _f64(model.radii),
+    )
+
+
+def _scalar(e, name: str) -> float:
+    v = getattr(e, name)
+    if isinstance(v, bool) or not isinstance(v, numbers.Real) or not np.isfinite(v):
+        raise Unsupported(f"experts.{e.name}.{name}: {v!r} is not a finite number")
+    return float(v)
+
+
+def _indices(e, name: str, values, P: int) -> np.ndarray:
+    arr = np.asarray(values)
+    if arr.ndim != 1 or arr.size == 0 or arr.dtype.kind not in "iu":
+        raise Unsupported(f"experts.{e.name}.{name}: expected a non-empty list of indices")
+    if arr.min() < -P or arr.max() >= P:
+        raise Unsupported(f"experts.{e.name}.{name}: indices outside [-{P}, {P})")
+    return arr.astype(np.int64) % P
+
+
+def _vector(e, name: str, n: int) -> np.ndarray:
+    v = np.asarray(getattr(e, name), dtype=float)
+    try:
+        v = np.broadcast_to(v, (n,))
+    except ValueError:
+        raise Unsupported(f"experts.{e.name}.{name}: shape {v.shape} is not ({n},)") from None
+    if not np.all(np.isfinite(v)):
+        raise Unsupported(f"experts.{e.name}.{name}: not finite")
+    return v
+
+
+def expert_table(experts, P: int, n: int = 7) -> ExpertTable:
+    """Pack the experts' parameters (raises :class:`Unsupported` naming the first obstacle).
+
+    Args:
+        experts: the E experts, in the order of the temperatures.
+        P: number of robot points; n: joints.
+    """
+    E = len(experts)
+    kinds = np.empty(E, dtype=np.int64)
+    fpar = np.zeros((E, _F))
+    vpar = np.zeros((E, 2, n))
+    span = np.zeros((E, 2), dtype=np.int64)
+    idx = []
+    for i, e in enumerate(experts):
+        kind = KINDS.get(type(e))
+        if kind is None:
+            raise Unsupported(f"experts.{e.name}: {type(e).__name__} has no compiled kernel")
+        kinds[i] = kind
+        sel = np.zeros(0, dtype=np.int64)
+        if kind == kx.GOAL:
+            fpar[i, :6] = [_scalar(e, f) for f in kx.GOAL_FIELDS]
+            point = e.point
+            if isinstance(point, bool) or not isinstance(point, numbers.Integral):
+                raise Unsupported(f"experts.{e.name}.point: {point!r} is not an index")
+            sel = _indices(e, "point", [int(point)], P)
+        elif kind == kx.DAMPING:
+            fpar[i, :5] = [_scalar(e, f) for f in kx.DAMP_FIELDS]
+            if e.v_max is not None:
+                fpar[i, 5] = 1.0
+                vpar[i, 0] = _vector(e, "v_max", n)
+        else:
+            fpar[i] = [_scalar(e, f) for f in kx.DIST_FIELDS]
+            if kind == kx.SELF_COLLISION:  # its pull-back ignores ``points``, as the reference
+                pairs = np.asarray(e.pairs)
+                if pairs.size and (pairs.min() < 0 or pairs.max() >= P):
+                    raise Unsupported(f"experts.{e.name}.pairs: indices outside [0, {P})")
+                sel = pairs.astype(np.int64).reshape(-1)
+            elif kind == kx.JOINT_LIMITS:
+                if e.points is not None:
+                    raise Unsupported(f"experts.{e.name}.points: a joint subset is not compiled")
+                q_min, q_max = np.asarray(e.q_min, float), np.asarray(e.q_max, float)
+                if q_min.shape != (n,) or q_max.shape != (n,):
+                    raise Unsupported(f"experts.{e.name}.q_min/q_max: not ({n},)")
+                vpar[i, 0] = _vector(e, "q_min", n)
+                vpar[i, 1] = _vector(e, "q_max", n)
+            else:
+                sel = (np.arange(P, dtype=np.int64) if e.points is None
+                       else _indices(e, "points", e.points, P))
+        start = sum(len(s) for s in idx)
+        span[i] = (start, start + len(sel))
+        idx.append(sel)
+    flat = np.concatenate(idx) if idx else np.zeros(0, dtype=np.int64)
+    return ExpertTable(kinds, fpar, vpar, span, np.ascontiguousarray(flat, dtype=np.int64))
+
+
+def unsupported_reason(model, experts) -> Optional[str]:
+    """Why the fast path cannot serve ``model`` with ``experts``; None when it can."""
+    from hipbi_ros.core import fast
+
+    if not fast.available():
+        return f"numba is not importable ({fast.import_error()})"
+    try:
+        consts = model_constants(model)
+        expert_table(experts, consts.radii.shape[0], 7)
+    except Unsupported as e:
+        return str(e)
+    return None
+
+
+def context_arrays(ctx) -> Optional[tuple]:
+    """The context as kernel arguments, or None if the kernels do not cover it (not 3-D)."""
+    goal, gvel = ctx.goal, ctx.goal_velocity
+    sph, bx = ctx.spheres, ctx.boxes
+    if (np.shape(goal) != (3,) or np.shape(gvel) != (3,)
+            or np.ndim(sph.centers) != 2 or np.shape(sph.centers)[1:] != (3,)
+            or np.shape(sph.radii) != np.shape(sph.centers)[:1]
+            or np.shape(sph.velocities) != np.shape(sph.centers)
+            or np.ndim(bx.centers) != 2 or np.shape(bx.centers)[1:] != (3,)
+            or np.shape(bx.half_extents) != np.shape(bx.centers)
+            or np.shape(bx.velocities) != np.shape(bx.centers)):
+        return None
+    fh = ctx.floor_height
+    return (_f64(goal), _f64(gvel), _f64(sph.centers), _f64(sph.radii), _f64(sph.velocities),
+            _f64(bx.centers), _f64(bx.half_extents), _f64(bx.velocities), fh is not None,
+            0.0 if fh is None else float(fh))
+
+
+class PandaFastPath:
+    """Compiled kinematics, pull-backs and blend of one Panda policy.
+
+    Args:
+        model: a :class:`PandaModel`.
+        experts: its experts (each one of :data:`KINDS`).
+
+    Raises:
+        Unsupported: the model or an expert is not covered (message: which and why).
+    """
+
+    def __init__(self, model, experts):
+        self.consts = model_constants(model)
+        self.table = expert_table(experts, self.consts.radii.shape[0], 7)
+        self.model = model
+        self.expert_ids = [id(e) for e in experts]
+        self.num_points = self.consts.radii.shape[0]
+
+    def _alloc_kin(self, K: int):
+        P = self.num_points
+        return np.empty((K, P, 3)), np.empty((K, P, 3)), np.empty((K, P, 3, 7)), \
+            np.empty((K, P, 3))
+
+    def kinematics(self, q: np.ndarray, qd: np.ndarray) -> Kinematics:
+        """:meth:`PandaModel.kinematics` for checked (K, 7) ``q`` [rad], ``qd`` [rad/s]."""
+        c = self.consts
+        q, qd = _f64(q), _f64(qd)
+        pts, pv, jac, acc = self._alloc_kin(q.shape[0])
+        panda_kinematics(q, qd, c.w_a, c.w_b, c.w_c, c.w_t, c.axis, c.parents, c.support,
+                         c.point_joint, c.point_offset, pts, pv, jac, acc)
+        return Kinematics(pts, pv, jac, acc, q, qd, self.model.radii)
+
+    def pullbacks_at(self, kin: Kinematics, ctx) -> Optional[Pullback]:
+        """Stacked pull-backs A (K, E, 7, 7), b (K, E, 7) at ``kin``; None if not covered."""
+        K = kin.J.shape[0]
+        if kin.J.shape != (K, self.num_points, 3, 7) or kin.q.shape != (K, 7):
+            return None
+        arrs = context_arrays(ctx)
+        if arrs is None:
+            return None
+        t = self.table
+        E = t.kinds.shape[0]
+        A, b = np.empty((K, E, 7, 7)), np.empty((K, E, 7))
+        all_pullbacks(t.kinds, t.fpar, t.vpar, t.span, t.idx, _f64(kin.points),
+                      _f64(kin.point_vel), _f64(kin.J), _f64(kin.Jdot_qdot), _f64(kin.q),
+                      _f64(kin.qd), _f64(kin.radii), *arrs, A, b)
+        return Pullback(A, b)
+
+    def step(self, q, qd, ctx, beta, ridge: float, want_logdet: bool = False):
+        """Blended, clipped action of checked (K, 7) states for validated (K, E) ``beta``.
+
+        Returns:
+            ``(a (K, 7) [rad/s^2], logdet (K,) or None, Kinematics, Pullback)``, or None if
+            the context is not covered.
+        """
+        arrs = context_arrays(ctx)
+        if arrs is None:
+            return None
+        c, t = self.consts, self.table
+        q, qd, beta = _f64(q), _f64(qd), _f64(beta)
+        K, E = q.shape[0], t.kinds.shape[0]
+        pts, pv, jac, acc = self._alloc_kin(K)
+        A, b = np.empty((K, E, 7, 7)), np.empty((K, E, 7))
+        a, logdet, status = np.empty((K, 7)), np.zeros(K), np.empty(K, dtype=np.int64)
+        A_sum, b_sum = np.empty((K, 7, 7)), np.empty((K, 7))
+        panda_step(q, qd, c.w_a, c.w_b, c.w_c, c.w_t, c.axis, c.parents, c.support,
+                   c.point_joint, c.point_offset, c.radii, t.kinds, t.fpar, t.vpar, t.span,
+                   t.idx, *arrs, beta, float(ridge), _f64(self.model.a_max), bool(want_logdet),
+                   pts, pv, jac, acc, A, b, a, logdet, status, A_sum, b_sum)
+        bad = np.flatnonzero(status)
+        if bad.size:  # a zero pivot: numpy's own solve (its least-squares fallback)
+            a[bad] = self.model.clip_acceleration(solve_spd(A_sum[bad], b_sum[bad], ridge))
+        kin = Kinematics(pts, pv, jac, acc, q, qd, self.model.radii)
+        return a, (logdet if want_logdet else None), kin, Pullback(A, b)
+
+
+def _tiny_path() -> PandaFastPath:
+    """A 2-point, one-expert-per-kind path with the runtime's argument types (for warm-up)."""
+    from types import SimpleNamespace
+
+    from hipbi_ros.core.types import Boxes, Context, Spheres
+
+    path = object.__new__(PandaFastPath)
+    eye = np.broadcast_to(np.eye(3), (7, 3, 3))
+    path.consts = ModelConstants(
+        _f64(eye), _f64(0.0 * eye), _f64(0.0 * eye), _f64(np.full((7, 3), 0.1)),
+        _f64(np.tile([0.0, 0.0, 1.0], (7, 1))), np.arange(7, dtype=np.int64),
+        _f64(np.tril(np.ones((8, 7)), -1)), np.array([7, 3], dtype=np.int64),
+        _f64(np.zeros((2, 3))), _f64([0.0, 0.05]),
+    )
+    kinds = np.array([kx.GOAL, kx.SPHERES, kx.BOXES, kx.FLOOR, kx.SELF_COLLISION,
+                      kx.JOINT_LIMITS, kx.DAMPING], dtype=np.int64)
+    fpar = np.tile([1.0, 0.2, 1.0, 0.05, 1.0, 0.5, 0.01, 1e6], (7, 1))
+    vpar = np.stack([np.full((2, 7), -1.0), np.ones((2, 7))], axis=1)
+    span = np.array([[0, 1], [0, 2], [0, 2], [0, 2], [0, 2], [0, 0], [0, 0]], dtype=np.int64)
+    path.table = ExpertTable(kinds, _f64(fpar), _f64(vpar), span, np.arange(2, dtype=np.int64))
+    path.model = SimpleNamespace(radii=path.consts.radii, a_max=np.ones(7))
+    path.num_points = 2
+    path.expert_ids = []
+    ctx = Context(np.zeros(3), spheres=Spheres(np.ones((1, 3)), np.ones(1), np.zeros((1, 3))),
+                  boxes=Boxes(np.ones((1, 3)), np.ones((1, 3)), np.zeros((1, 3))),
+                  floor_height=0.0)
+    path._warm_ctx = ctx
+    return path
+
+
+def warm_up_kernels() -> None:
+    """Compile (or load from the cache) every kernel entry point on a tiny problem."""
+    path = _tiny_path()
+    q, qd = np.full((1, 7), 0.1), np.full((1, 7), 0.2)
+    kin = path.kinematics(q, qd)
+    path.pullbacks_at(kin, path._warm_ctx)
+    beta = np.full((1, 7), 1.0 / 7)
+    path.step(q, qd, path._warm_ctx, beta, 1e-6, True)
