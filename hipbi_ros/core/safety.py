@@ -135,25 +135,30 @@ class CommandLimiter:
         # Jerk: the acceleration moves at most j_max dt from the previous command.
         lo = a_prev - lim.j_max * dt
         hi = a_prev + lim.j_max * dt
-        a = np.clip(a_req, lo, hi)
+        a = _clip(a_req, lo, hi)
         # Acceleration.
-        a = np.clip(a, -lim.a_max, lim.a_max)
+        a = _clip(a, -lim.a_max, lim.a_max)
         # Velocity (shrunk limit): qd + a dt + a^2 / (2 j) <= v_max, i.e. after this step the
         # acceleration can still ramp to zero at the jerk limit before reaching v_max; then
         # the jerk limit again, so a velocity in the margin band comes back smoothly.
-        a = np.clip(a, -_ramp(lim.v_max + qd, lim.j_max, dt),
+        a = _clip(a, -_ramp(lim.v_max + qd, lim.j_max, dt),
                     _ramp(lim.v_max - qd, lim.j_max, dt))
-        a = np.clip(a, lo, hi)
+        a = _clip(a, lo, hi)
         # Hard velocity limit after this step (overrides jerk: braking must happen).
         hard = self.limits.v_max
-        a = np.clip(a, (-hard - qd) / dt, (hard - qd) / dt)
+        a = _clip(a, (-hard - qd) / dt, (hard - qd) / dt)
         # Position: the velocity after the step must still allow stopping before the limit
         # with the available deceleration (v^2 <= 2 a_max d), d measured after the step.
         qn = q + dt * (qd + dt * a)
         up = np.sqrt(2.0 * lim.a_max * np.maximum(lim.q_max - qn, 0.0))
         dn = -np.sqrt(2.0 * lim.a_max * np.maximum(qn - lim.q_min, 0.0))
-        a = np.clip(a, (dn - qd) / dt, (up - qd) / dt)
-        return np.clip(a, -self.limits.a_max, self.limits.a_max)
+        a = _clip(a, (dn - qd) / dt, (up - qd) / dt)
+        return _clip(a, -self.limits.a_max, self.limits.a_max)
+
+
+def _clip(x, lo, hi):
+    """``np.clip`` (``min(max(x, lo), hi)``) without its dispatch cost on (n,) arrays."""
+    return np.minimum(np.maximum(x, lo), hi)
 
 
 def _ramp(gap, j_max, dt: float):
@@ -183,10 +188,10 @@ def brake_acceleration(qd, a_prev, lim: Limits, dt: float):
     mag = np.where(v == 0, 0.0, np.minimum(lim.a_max, ramp))
     target = -np.sign(qd) * mag
     lo, hi = a_prev - lim.j_max * dt, a_prev + lim.j_max * dt
-    a = np.clip(target, lo, hi)
+    a = _clip(target, lo, hi)
     # Land on zero velocity instead of crossing it, as far as the jerk limit allows.
     land = np.abs(qd) <= np.abs(a) * dt
-    return np.where(land, np.clip(-qd / dt, lo, hi), a)
+    return np.where(land, _clip(-qd / dt, lo, hi), a)
 
 
 class Mode(str, Enum):

@@ -231,7 +231,7 @@ class Controller(Node):
         cmd = Float64MultiArray()
         cmd.layout.dim = [MultiArrayDimension(
             label=",".join(self.model.joint_names), size=self.model.dof, stride=self.model.dof)]
-        cmd.data = [float(v) for v in (qd * ts if self.mode == "velocity" else q)]
+        cmd.data = conv.float64_array(qd * ts if self.mode == "velocity" else q)
         self.command_pub.publish(cmd)
 
     def finish_stop(self) -> None:

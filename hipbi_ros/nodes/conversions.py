@@ -11,6 +11,7 @@ the simplex); the nodes count and log those and never pass the message on.
 
 from __future__ import annotations
 
+import array
 import importlib
 from typing import NamedTuple, Optional, Sequence
 
@@ -274,12 +275,20 @@ def reference_msg(names, q, qd, a, stamp: int, dt: float) -> JointTrajectory:
     msg.header.stamp = to_stamp(stamp)
     msg.joint_names = list(names)
     pt = JointTrajectoryPoint()
-    pt.positions = [float(v) for v in q]
-    pt.velocities = [float(v) for v in qd]
-    pt.accelerations = [float(v) for v in a]
+    pt.positions = float64_array(q)
+    pt.velocities = float64_array(qd)
+    pt.accelerations = float64_array(a)
     pt.time_from_start = to_duration(dt)
     msg.points = [pt]
     return msg
+
+
+def float64_array(x) -> array.array:
+    """``x`` as ``array('d')``: what a ``float64[]`` message field stores, taken without the
+    per-element checks a list gets (the controller publishes two such messages per tick)."""
+    out = array.array("d")
+    out.frombytes(np.ascontiguousarray(x, dtype=np.float64).tobytes())
+    return out
 
 
 def acceleration_from_reference(msg: JointTrajectory, joint_names) -> tuple:
