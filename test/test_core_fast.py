@@ -215,8 +215,8 @@ def test_switches_force_the_reference(model, experts, monkeypatch):
     assert BlendedPolicy(model, experts).fast_path() is not None
     with pytest.raises(ConfigError, match="fast"):
         BlendedPolicy(model, experts, fast="yes")
-    pm = BlendedPolicy(PointMass(), [GoalAttractor()])
-    assert pm.fast_path() is None and "PointMass" in pm.fast_reason
+    pm = BlendedPolicy(PointMass(), [GoalAttractor()])  # the planar path's (its own tests)
+    assert type(pm.fast_path()).__name__ == "PlanarFastPath"
 
 
 def test_changing_an_expert_parameter_rebuilds_the_fast_path(model):

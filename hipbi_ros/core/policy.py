@@ -6,8 +6,10 @@ fixed weights; HiPBI's planner chooses ``beta``.
 
 A Panda with the eight experts of :mod:`hipbi_ros.core.experts.panda_set` (any order, any
 subset, any parameters) is evaluated by the compiled kernels of :mod:`hipbi_ros.core.fast`,
-which reproduce the numpy code of the model and experts (the reference) to rounding; any other
-model, expert or context is evaluated by the reference.
+which reproduce the numpy code of the model and experts (the reference) to rounding; so is the
+planar worlds' point mass with the experts of :data:`hipbi_ros.core.fast.planar.KINDS` (goal,
+curl, circles, boxes, damping); any other model, expert or context is evaluated by the
+reference.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from hipbi_ros.core.exceptions import ConfigError, check_finite
 from hipbi_ros.core.experts.base import params_epoch
 from hipbi_ros.core.models.base import RobotModel
 from hipbi_ros.core.models.panda import PandaModel
+from hipbi_ros.core.models.point_mass import PointMass
 from hipbi_ros.core.types import Context, Kinematics, Pullback
 
 
@@ -93,8 +96,21 @@ class BlendedPolicy:
             return path
         reason = None
         path = None
-        if type(self.model) is not PandaModel:  # before importing numba (slow to load)
-            reason = f"model: {type(self.model).__name__} is not a PandaModel"
+        # --- planar point mass (hipbi_ros.core.fast.planar); the Panda's branch follows.
+        if type(self.model) is PointMass:
+            if not fast_pkg.available():
+                reason = f"numba is not importable ({fast_pkg.import_error()})"
+            else:
+                from hipbi_ros.core.fast.panda import Unsupported
+                from hipbi_ros.core.fast.planar import PlanarFastPath
+
+                try:
+                    path = PlanarFastPath(self.model, self.experts)
+                except Unsupported as e:
+                    reason = str(e)
+        # --- end planar
+        elif type(self.model) is not PandaModel:  # before importing numba (slow to load)
+            reason = f"model: {type(self.model).__name__} is neither a PandaModel nor a PointMass"
         elif not fast_pkg.available():
             reason = f"numba is not importable ({fast_pkg.import_error()})"
         else:

@@ -5,6 +5,12 @@ split into ``substeps`` integration steps), with the world predicted by the cons
 model (:meth:`Context.predict`). One vectorised call per integration step serves the whole
 population. The cost is the paper's task cost ``J_C = sum_k c_k`` (goal distance and
 collision), averaged over the horizon, plus a terminal goal term.
+
+:func:`simulate` and :class:`TaskCost` with :func:`trajectory_clearance` are the reference.
+:class:`PolicyRollout` is the planner's rollout piece for a blended policy: for a Panda served
+by the compiled path it rolls the whole population out in one compiled call
+(:mod:`hipbi_ros.core.fast.rollout`) and offers the compiled clearance, else it runs
+:func:`simulate`.
 """
 
 from __future__ import annotations
@@ -151,16 +157,21 @@ def simulate(
     return Trajectory(points, qs, qds, kin.radii, fc.end_contexts, logdet, fc)
 
 
-def trajectory_clearance(points: np.ndarray, radii: np.ndarray, fc: Forecast) -> np.ndarray:
+def trajectory_clearance(points: np.ndarray, radii: np.ndarray, fc: Forecast,
+                         idx: Optional[np.ndarray] = None) -> np.ndarray:
     """Smallest clearance at each look-ahead step, vectorised over the horizon.
 
     Args:
         points: (K, H, P, d) robot points; radii: (P,).
         fc: the forecast of the rollout.
+        idx: indices of the points that count (None: all).
 
     Returns:
         (K, H) clearance (+inf without obstacles), negative in collision.
     """
+    if idx is not None:
+        idx = np.asarray(idx)
+        points, radii = points[:, :, idx], radii[idx]
     K, H = points.shape[:2]
     out = np.full((K, H), np.inf)
     if fc.sphere_radii.shape[0]:
@@ -203,18 +214,114 @@ class TaskCost:
     lambda_pi: float = 0.0
     points: Optional[tuple] = None
 
-    def __call__(self, traj: Trajectory) -> np.ndarray:
-        """Cost of each rollout, (K,)."""
+    def __call__(self, traj: Trajectory, clearance: Callable = trajectory_clearance
+                 ) -> np.ndarray:
+        """Cost of each rollout, (K,).
+
+        Args:
+            traj: the rollouts.
+            clearance: ``clearance(points, radii, fc, idx) -> (K, H)``, the signature of
+                :func:`trajectory_clearance` (the default, the reference); the planner passes
+                the compiled one of :class:`PolicyRollout`.
+        """
         fc = traj.forecast
         dist = np.linalg.norm(traj.points[:, :, self.point] - fc.goals[None], axis=-1)  # (K, H)
-        if self.points is None:
-            clear = trajectory_clearance(traj.points, traj.radii, fc)
-        else:
-            idx = np.asarray(self.points)
-            clear = trajectory_clearance(traj.points[:, :, idx], traj.radii[idx], fc)
+        clear = clearance(traj.points, traj.radii, fc, self.points)
         cost = self.goal_weight * dist.mean(axis=1) + self.terminal_weight * dist[:, -1]
         cost = cost + self.collision_weight * np.mean(clear < self.margin, axis=1)
         if self.lambda_pi:
             # log pi(a*|beta, s) at the mode = 0.5 log det A - (n/2) log(2 pi).
             cost = cost - self.lambda_pi * 0.5 * traj.logdet.sum(axis=1)
         return cost
+
+
+class PolicyRollout:
+    """Rollouts of a :class:`~hipbi_ros.core.policy.BlendedPolicy` for a population of
+    temperature schedules, from one start state in one forecast world (the planner's rollout
+    piece; sampling and cost stay outside).
+
+    When the policy's compiled path has a compiled rollout (the Panda's, see
+    :mod:`hipbi_ros.core.fast`), the whole population is integrated over the horizon by one
+    compiled call (:func:`hipbi_ros.core.fast.rollout.panda_rollout`) and the clearance is
+    compiled too;
+    otherwise :func:`simulate` with :meth:`BlendedPolicy.step` (the reference) runs. Both give
+    the same trajectories to rounding.
+
+    Args:
+        policy: the blended policy.
+        horizon: look-ahead steps H; dt: look-ahead step [s]; substeps: integration steps
+            per look-ahead step.
+        threads: threads of the compiled rollout (1: the calling thread only).
+    """
+
+    def __init__(self, policy, horizon: int, dt: float, substeps: int = 1, threads: int = 1):
+        check_range("horizon", horizon, 1)
+        check_range("substeps", substeps, 1)
+        check_range("threads", threads, 1)
+        self.policy = policy
+        self.horizon, self.dt, self.substeps = int(horizon), float(dt), int(substeps)
+        self.threads = int(threads)
+        self._start = None
+        self._world = None
+        self._path = None
+        self._radii = None
+
+    def reset(self, q: np.ndarray, qd: np.ndarray, ctx: Context,
+              fc: Optional[Forecast] = None) -> Forecast:
+        """Set the start state (1, n) and the world; packs the forecast once for the cycle.
+
+        Returns:
+            the forecast (computed when ``fc`` is None).
+        """
+        if fc is None:
+            fc = forecast(ctx, self.horizon, self.dt, self.substeps)
+        self._start = (q[:1], qd[:1], ctx, fc)
+        path = self.policy.fast_path()
+        self._path, self._world = path, None
+        # A compiled path with a compiled rollout (``rollout_world``, ``rollout``,
+        # ``clearance``, as PandaFastPath) packs the forecast once for the cycle.
+        if path is not None and hasattr(path, "rollout_world"):
+            self._world = path.rollout_world(fc)
+            # The point radii of the trajectories, as simulate() takes them from kinematics.
+            self._radii = self.policy.kinematics(q[:1], qd[:1]).radii
+        return fc
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the compiled rollout serves the current world."""
+        return self._world is not None
+
+    def __call__(self, beta: np.ndarray, want_logdet: bool = False) -> Trajectory:
+        """Roll out N schedules ``beta`` (N, S, E), already checked (S segments over H).
+
+        The compiled path returns arrays that the next call of the same N reuses.
+        """
+        if self._start is None:
+            raise RuntimeError("PolicyRollout: call reset(q, qd, ctx) first")
+        q, qd, ctx, fc = self._start
+        N, S = beta.shape[:2]
+        H = self.horizon
+        policy = self.policy
+        if self._world is not None and policy.fast_path() is self._path:
+            out = self._path.rollout(
+                np.repeat(q, N, 0), np.repeat(qd, N, 0), self._world, beta, H,
+                self.dt / self.substeps, self.substeps, policy.ridge, want_logdet,
+                self.threads)
+            if out is not None:
+                qs, qds, points, logdet = out
+                return Trajectory(points, qs, qds, self._radii, fc.end_contexts, logdet, fc)
+        seg = [np.ascontiguousarray(beta[:, i]) for i in range(S)]
+
+        def action(k, qk, qdk, ctx_k):
+            # simulate reuses the step's kinematics points for the cost.
+            return policy.step(qk, qdk, ctx_k, seg[k * S // H], want_logdet)
+
+        return simulate(policy.model, np.repeat(q, N, 0), np.repeat(qd, N, 0), ctx, action, H,
+                        self.dt, self.substeps, fc, kinematics=policy.kinematics)
+
+    def clearance(self, points: np.ndarray, radii: np.ndarray, fc: Forecast,
+                  idx=None) -> np.ndarray:
+        """:func:`trajectory_clearance`, compiled when the compiled rollout serves the world."""
+        if self._world is not None:
+            return self._path.clearance(points, radii, fc, idx)
+        return trajectory_clearance(points, radii, fc, idx)

@@ -1,4 +1,5 @@
-"""Compiled (numba) fast path of the Panda policy; the numpy code stays the reference.
+"""Compiled (numba) fast paths of the Panda and planar point-mass policies; the numpy code
+stays the reference.
 
 :mod:`~hipbi_ros.core.fast.kinematics`, :mod:`~hipbi_ros.core.fast.experts` and
 :mod:`~hipbi_ros.core.fast.blend` port ``PandaModel.kinematics``, the eight experts' pull-backs
@@ -6,6 +7,12 @@ and ``blend_unchecked`` + ``clip_acceleration`` term by term (``@njit(cache=True
 fastmath=False)``); :mod:`~hipbi_ros.core.fast.panda` packs a model and its experts for them.
 :class:`~hipbi_ros.core.policy.BlendedPolicy` uses it by itself when it applies (see its
 ``fast`` field and the ``HIPBI_FAST`` environment variable).
+:mod:`~hipbi_ros.core.fast.rollout` integrates a whole population over the planner's look-ahead
+in one call and computes the task cost's clearance (used by
+:class:`~hipbi_ros.core.rollout.PolicyRollout`, hence by the HiPBI planner).
+:mod:`~hipbi_ros.core.fast.planar`, :mod:`~hipbi_ros.core.fast.planar_experts` and
+:mod:`~hipbi_ros.core.fast.planar_rollout` do the same for the 2-D point mass (box and maze
+worlds).
 
 The first call of a kernel in a fresh install compiles it (seconds); later processes load
 it from numba's cache (``__pycache__``, or ``NUMBA_CACHE_DIR``). :func:`warm_up` does either
@@ -47,15 +54,20 @@ def env_enabled() -> bool:
     return os.environ.get(ENV_SWITCH, "1").strip().lower() not in ("0", "false", "no", "off")
 
 
-def warm_up() -> float:
+def warm_up(parallel: bool = False) -> float:
     """Compile or load every kernel now, on tiny inputs; returns the seconds it took.
 
     A no-op returning 0.0 when numba is not importable. Nodes call it at start-up.
+
+    Args:
+        parallel: also the multi-threaded rollout (planners with ``threads > 1``).
     """
     if not available():
         return 0.0
     from hipbi_ros.core.fast.panda import warm_up_kernels
+    from hipbi_ros.core.fast.planar import warm_up_planar_kernels
 
     t0 = time.perf_counter()
-    warm_up_kernels()
+    warm_up_kernels(parallel)
+    warm_up_planar_kernels()
     return time.perf_counter() - t0

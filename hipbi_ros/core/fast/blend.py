@@ -20,7 +20,7 @@ from numba import njit
 from hipbi_ros.core.fast.experts import NQ
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def lu_inplace(M, perm):
     """LU with partial pivoting of the (n, n) ``M`` in place; False on a zero pivot."""
     n = M.shape[0]
@@ -54,7 +54,7 @@ def lu_inplace(M, perm):
     return True
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def lu_solve(M, perm, rhs, x):
     """Solve with the factors of :func:`lu_inplace`: ``x = M^-1 rhs``."""
     n = M.shape[0]
@@ -70,7 +70,7 @@ def lu_solve(M, perm, rhs, x):
         x[i] = v / M[i, i]
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def blend_solve(A, b, beta, ridge, a_max, want_logdet, a_out, logdet, status, A_sum, b_sum):
     """Blend, solve and clip every state.
 
@@ -84,11 +84,19 @@ def blend_solve(A, b, beta, ridge, a_max, want_logdet, a_out, logdet, status, A_
         status: (K,) output, 1 where the solve met a zero pivot (``a_out`` then 0).
         A_sum, b_sum: (K, n, n), (K, n) outputs, the blended ``A`` and ``b``.
     """
+    n = NQ
+    blend_solve_ws(A, b, beta, ridge, a_max, want_logdet, a_out, logdet, status, A_sum, b_sum,
+                   np.empty(n * n + n), np.empty(n, dtype=np.int64))
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def blend_solve_ws(A, b, beta, ridge, a_max, want_logdet, a_out, logdet, status, A_sum, b_sum,
+                   ws, perm):
+    """:func:`blend_solve` with its scratch in ``ws`` (n * n + n,) and ``perm`` (n,) int."""
     K, E = A.shape[0], A.shape[1]
     n = NQ
-    M = np.empty((n, n))
-    perm = np.empty(n, dtype=np.int64)
-    x = np.empty(n)
+    M = ws[0:n * n].reshape((n, n))
+    x = ws[n * n:n * n + n]
     for k in range(K):
         for i in range(n):
             for j in range(n):

@@ -36,9 +36,11 @@ S_EPS = 1e-3
 LOGE2 = math.log(2.0)
 #: Joints of the Panda: a compile-time constant, so that the 7 x 7 loops unroll.
 NQ = 7
+#: Scratch size of :func:`pullbacks_ws` (float64 entries).
+EXP_WS = 32
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def nmax(a, b):
     """``np.maximum`` of two floats (NaN if either is NaN)."""
     if a != a or b != b:
@@ -46,7 +48,7 @@ def nmax(a, b):
     return a if a >= b else b
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def nmin(a, b):
     """``np.minimum`` of two floats (NaN if either is NaN)."""
     if a != a or b != b:
@@ -54,7 +56,7 @@ def nmin(a, b):
     return a if a <= b else b
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def logaddexp0(y):
     """``np.logaddexp(0.0, y)``, with numpy's branches."""
     if y == 0.0:
@@ -67,7 +69,7 @@ def logaddexp0(y):
     return tmp
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def barrier_gaussian(s, sd, jdq, fp):
     """The distance experts' 1-D Gaussian (``DistanceExpert.gaussian``) of one row.
 
@@ -91,10 +93,10 @@ def barrier_gaussian(s, sd, jdq, fp):
     return lam, lam * (mu - jdq)
 
 
-@njit(cache=True, fastmath=False)
-def add_row(A, b, k, js, lam, lr):
-    """``A[k] += js^T lam js``, ``b[k] += lr js`` for one 1-D task row ``js`` (7,)."""
-    ljs = np.empty(NQ)
+@njit(cache=True, fastmath=False, error_model="numpy")
+def add_row(A, b, k, js, lam, lr, ljs):
+    """``A[k] += js^T lam js``, ``b[k] += lr js`` for one 1-D task row ``js`` (7,)
+    (``ljs`` (7,): scratch)."""
     for j in range(NQ):
         ljs[j] = lam * js[j]  # the reference's ``Lambda J``
     for i in range(NQ):
@@ -103,7 +105,7 @@ def add_row(A, b, k, js, lam, lr):
         b[k, i] += lr * js[i]
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def row_terms(jac, acc, k, p, n0, n1, n2, js):
     """``js = n^T J_p`` (into ``js``) and ``n^T Jdot_p qdot`` for point ``p`` of state ``k``."""
     for c in range(NQ):
@@ -111,13 +113,13 @@ def row_terms(jac, acc, k, p, n0, n1, n2, js):
     return n0 * acc[k, p, 0] + n1 * acc[k, p, 1] + n2 * acc[k, p, 2]
 
 
-@njit(cache=True, fastmath=False)
-def goal_pullback(fp, point, pts, pv, jac, acc, goal, goal_vel, A, b):
+@njit(cache=True, fastmath=False, error_model="numpy")
+def goal_pullback(fp, point, pts, pv, jac, acc, goal, goal_vel, A, b, ws):
     """:class:`GoalAttractor`: soft-normalised damped attractor, isotropic metric."""
     gain, damping, softness, w_far, w_near, sigma = fp[0], fp[1], fp[2], fp[3], fp[4], fp[5]
     K = jac.shape[0]
-    e = np.empty(3)
-    wr = np.empty(3)
+    e = ws[0:3]
+    wr = ws[3:6]
     for k in range(K):
         for d in range(3):
             e[d] = pts[k, point, d] - goal[d]
@@ -140,13 +142,14 @@ def goal_pullback(fp, point, pts, pv, jac, acc, goal, goal_vel, A, b):
             b[k, i] = v
 
 
-@njit(cache=True, fastmath=False)
-def spheres_pullback(fp, points, pts, pv, jac, acc, radii, centers, sph_r, sph_v, A, b):
+@njit(cache=True, fastmath=False, error_model="numpy")
+def spheres_pullback(fp, points, pts, pv, jac, acc, radii, centers, sph_r, sph_v, A, b, ws):
     """:class:`SphereAvoidance` over the rows within ``r_w`` (and NaN rows)."""
     r_w = fp[1]
     K = jac.shape[0]
     M = centers.shape[0]
-    js = np.empty(NQ)
+    js = ws[0:NQ]
+    ljs = ws[NQ:2 * NQ]
     for k in range(K):
         for ii in range(points.shape[0]):
             p = points[ii]
@@ -167,20 +170,21 @@ def spheres_pullback(fp, points, pts, pv, jac, acc, radii, centers, sph_r, sph_v
                 curv = (w0 * w0 + w1 * w1 + w2 * w2 - nw * nw) / safe
                 jdq = row_terms(jac, acc, k, p, n0, n1, n2, js) + curv
                 lam, lr = barrier_gaussian(s, nw, jdq, fp)
-                add_row(A, b, k, js, lam, lr)
+                add_row(A, b, k, js, lam, lr, ljs)
 
 
-@njit(cache=True, fastmath=False)
-def boxes_pullback(fp, points, pts, pv, jac, acc, radii, centers, half, box_v, A, b):
+@njit(cache=True, fastmath=False, error_model="numpy")
+def boxes_pullback(fp, points, pts, pv, jac, acc, radii, centers, half, box_v, A, b, ws):
     """:class:`BoxAvoidance`: signed box distance, the normal of ``geometry.box_normal``."""
     r_w = fp[1]
     K = jac.shape[0]
     B = centers.shape[0]
-    js = np.empty(NQ)
-    rel = np.empty(3)
-    u = np.empty(3)
-    out = np.empty(3)
-    nrm = np.empty(3)
+    js = ws[0:NQ]
+    ljs = ws[NQ:2 * NQ]
+    rel = ws[14:17]
+    u = ws[17:20]
+    out = ws[20:23]
+    nrm = ws[23:26]
     for k in range(K):
         for ii in range(points.shape[0]):
             p = points[ii]
@@ -216,15 +220,16 @@ def boxes_pullback(fp, points, pts, pv, jac, acc, radii, centers, half, box_v, A
                 sd = nrm[0] * w0 + nrm[1] * w1 + nrm[2] * w2
                 jdq = row_terms(jac, acc, k, p, nrm[0], nrm[1], nrm[2], js) + 0.0
                 lam, lr = barrier_gaussian(s, sd, jdq, fp)
-                add_row(A, b, k, js, lam, lr)
+                add_row(A, b, k, js, lam, lr, ljs)
 
 
-@njit(cache=True, fastmath=False)
-def floor_pullback(fp, points, pts, pv, jac, acc, radii, height, A, b):
+@njit(cache=True, fastmath=False, error_model="numpy")
+def floor_pullback(fp, points, pts, pv, jac, acc, radii, height, A, b, ws):
     """:class:`FloorAvoidance`: clearance above ``z = height``, normal ``e_z``."""
     r_w = fp[1]
     K = jac.shape[0]
-    js = np.empty(NQ)
+    js = ws[0:NQ]
+    ljs = ws[NQ:2 * NQ]
     for k in range(K):
         for ii in range(points.shape[0]):
             p = points[ii]
@@ -233,16 +238,17 @@ def floor_pullback(fp, points, pts, pv, jac, acc, radii, height, A, b):
                 continue
             jdq = row_terms(jac, acc, k, p, 0.0, 0.0, 1.0, js) + 0.0
             lam, lr = barrier_gaussian(s, pv[k, p, 2], jdq, fp)
-            add_row(A, b, k, js, lam, lr)
+            add_row(A, b, k, js, lam, lr, ljs)
 
 
-@njit(cache=True, fastmath=False)
-def self_collision_pullback(fp, pairs, pts, pv, jac, acc, radii, A, b):
+@njit(cache=True, fastmath=False, error_model="numpy")
+def self_collision_pullback(fp, pairs, pts, pv, jac, acc, radii, A, b, ws):
     """:class:`SelfCollisionAvoidance` over the pairs within reach, ``pairs`` (2Q,) flat."""
     r_w = fp[1]
     K = jac.shape[0]
     Q = pairs.shape[0] // 2
-    js = np.empty(NQ)
+    js = ws[0:NQ]
+    ljs = ws[NQ:2 * NQ]
     for k in range(K):
         for qq in range(Q):
             pa = pairs[2 * qq]
@@ -268,10 +274,10 @@ def self_collision_pullback(fp, pairs, pts, pv, jac, acc, radii, A, b):
             jdq = (n0 * (acc[k, pa, 0] - acc[k, pb, 0]) + n1 * (acc[k, pa, 1] - acc[k, pb, 1])
                    + n2 * (acc[k, pa, 2] - acc[k, pb, 2])) + curv
             lam, lr = barrier_gaussian(dist - radii[pa] - radii[pb], nw, jdq, fp)
-            add_row(A, b, k, js, lam, lr)
+            add_row(A, b, k, js, lam, lr, ljs)
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def joint_limits_pullback(fp, q_min, q_max, q, qd, A, b):
     """:class:`JointLimitAvoidance`: rows ``q - q_min`` (J = e_j) and ``q_max - q`` (-e_j)."""
     K = q.shape[0]
@@ -283,7 +289,7 @@ def joint_limits_pullback(fp, q_min, q_max, q, qd, A, b):
             b[k, j] += lr_lo - lr_hi
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def damping_pullback(fp, v_max, qd, A, b):
     """:class:`Damping` (and :class:`VelocityLimits`): ``diag(w)``, ``w mu``."""
     gain, weight, ratio, limit_gain, limit_weight, has_vmax = (
@@ -305,11 +311,21 @@ def damping_pullback(fp, v_max, qd, A, b):
             b[k, j] = w * mu
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def all_pullbacks(kinds, fpar, vpar, span, idx, pts, pv, jac, acc, q, qd, radii, goal,
                   goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h,
                   A, b):
     """Every expert's pull-back into ``A`` (K, E, n, n) and ``b`` (K, E, n) (zeroed here)."""
+    pullbacks_ws(kinds, fpar, vpar, span, idx, pts, pv, jac, acc, q, qd, radii, goal,
+                 goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h, A, b,
+                 np.empty(EXP_WS))
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def pullbacks_ws(kinds, fpar, vpar, span, idx, pts, pv, jac, acc, q, qd, radii, goal,
+                 goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h, A, b,
+                 ws):
+    """:func:`all_pullbacks` with its scratch in ``ws`` (:data:`EXP_WS`,) (no allocation)."""
     A[:] = 0.0
     b[:] = 0.0
     for e in range(kinds.shape[0]):
@@ -318,17 +334,18 @@ def all_pullbacks(kinds, fpar, vpar, span, idx, pts, pv, jac, acc, q, qd, radii,
         Ae = A[:, e]
         be = b[:, e]
         if kind == GOAL:
-            goal_pullback(fpar[e], sel[0], pts, pv, jac, acc, goal, goal_vel, Ae, be)
+            goal_pullback(fpar[e], sel[0], pts, pv, jac, acc, goal, goal_vel, Ae, be, ws)
         elif kind == SPHERES:
             spheres_pullback(fpar[e], sel, pts, pv, jac, acc, radii, sph_c, sph_r, sph_v, Ae,
-                             be)
+                             be, ws)
         elif kind == BOXES:
-            boxes_pullback(fpar[e], sel, pts, pv, jac, acc, radii, box_c, box_h, box_v, Ae, be)
+            boxes_pullback(fpar[e], sel, pts, pv, jac, acc, radii, box_c, box_h, box_v, Ae, be,
+                           ws)
         elif kind == FLOOR:
             if has_floor:
-                floor_pullback(fpar[e], sel, pts, pv, jac, acc, radii, floor_h, Ae, be)
+                floor_pullback(fpar[e], sel, pts, pv, jac, acc, radii, floor_h, Ae, be, ws)
         elif kind == SELF_COLLISION:
-            self_collision_pullback(fpar[e], sel, pts, pv, jac, acc, radii, Ae, be)
+            self_collision_pullback(fpar[e], sel, pts, pv, jac, acc, radii, Ae, be, ws)
         elif kind == JOINT_LIMITS:
             joint_limits_pullback(fpar[e], vpar[e, 0], vpar[e, 1], q, qd, Ae, be)
         elif kind == DAMPING:

@@ -19,9 +19,11 @@ from numba import njit
 
 #: Joints of the Panda: a compile-time constant, so that the loops over joints unroll.
 NQ = 7
+#: Scratch size of :func:`kinematics_ws` (float64 entries).
+KIN_WS = 270
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def cross_into(a0, a1, a2, b0, b1, b2, out, i):
     """``out[i] = a x b`` for 3-vectors given by components."""
     out[i, 0] = a1 * b2 - a2 * b1
@@ -29,7 +31,7 @@ def cross_into(a0, a1, a2, b0, b1, b2, out, i):
     out[i, 2] = a0 * b1 - a1 * b0
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def panda_kinematics(q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joint,
                      point_offset, pts, pv, jac, acc):
     """Batched kinematics of the robot points, written into preallocated arrays.
@@ -47,21 +49,32 @@ def panda_kinematics(q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_jo
         jac: (K, P, 3, n) output Jacobians [m/rad].
         acc: (K, P, 3) output ``Jdot qdot`` [m/s^2].
     """
+    kinematics_ws(q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joint,
+                  point_offset, pts, pv, jac, acc, np.empty(KIN_WS))
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def kinematics_ws(q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joint,
+                  point_offset, pts, pv, jac, acc, ws):
+    """:func:`panda_kinematics` with its scratch in ``ws`` (:data:`KIN_WS`,) (no allocation:
+    the rollouts call it for a batch of one at every integration step)."""
     K = q.shape[0]
     n = NQ
     P = point_joint.shape[0]
-    R = np.zeros((n + 1, 3, 3))
-    o = np.zeros((n + 1, 3))
-    z = np.empty((n, 3))
-    w = np.empty((n, 3))
-    omega = np.empty((n + 1, 3))
-    vo = np.empty((n, 3))
-    wz = np.empty((n, 3))
-    alpha = np.empty((n + 1, 3))
-    t2 = np.empty((n + 1, 3))
-    tmp = np.empty((2, 3))
-    M = np.empty((3, 3))
-    x = np.empty(3)
+    R = ws[0:72].reshape((n + 1, 3, 3))
+    o = ws[72:96].reshape((n + 1, 3))
+    z = ws[96:117].reshape((n, 3))
+    w = ws[117:138].reshape((n, 3))
+    omega = ws[138:162].reshape((n + 1, 3))
+    vo = ws[162:183].reshape((n, 3))
+    wz = ws[183:204].reshape((n, 3))
+    alpha = ws[204:228].reshape((n + 1, 3))
+    t2 = ws[228:252].reshape((n + 1, 3))
+    tmp = ws[252:258].reshape((2, 3))
+    M = ws[258:267].reshape((3, 3))
+    x = ws[267:270]
+    R[0] = 0.0  # the base frame: identity at the origin (joint frames are all written)
+    o[0] = 0.0
     for k in range(K):
         R[0, 0, 0] = 1.0
         R[0, 1, 1] = 1.0

@@ -35,6 +35,7 @@ from hipbi_ros.core.fast import experts as kx
 from hipbi_ros.core.fast.experts import all_pullbacks
 from hipbi_ros.core.fast.fused import panda_step
 from hipbi_ros.core.fast.kinematics import panda_kinematics
+from hipbi_ros.core.fast.rollout import clearance, panda_rollout, panda_rollout_parallel
 from hipbi_ros.core.types import Kinematics, Pullback
 
 #: Expert class -> kernel kind. Exact classes only: a subclass may change the math.
@@ -48,6 +49,8 @@ KINDS = {
     Damping: kx.DAMPING,
     VelocityLimits: kx.DAMPING,
 }
+#: Samples per compiled step call in the rollouts (their work arrays stay in cache).
+ROLLOUT_BLOCK = 16
 _F = 8  # fpar columns: the longest field list (DIST_FIELDS)
 
 
@@ -215,6 +218,61 @@ def context_arrays(ctx) -> Optional[tuple]:
             0.0 if fh is None else float(fh))
 
 
+class RolloutWorld(NamedTuple):
+    """A :class:`~hipbi_ros.core.rollout.Forecast` as rollout kernel arguments, packed once
+    per planning cycle (T = H * substeps integration steps).
+
+    Attributes:
+        goals: (T, 3) goal at the start of each integration step [m].
+        goal_vel: (3,) [m/s].
+        sph_c: (T, M, 3) sphere centers; sph_r: (M,); sph_v: (M, 3).
+        box_c: (T, B, 3) box centers; box_h: (B, 3); box_v: (B, 3).
+        has_floor: bool; floor_h: float [m].
+    """
+
+    goals: np.ndarray
+    goal_vel: np.ndarray
+    sph_c: np.ndarray
+    sph_r: np.ndarray
+    sph_v: np.ndarray
+    box_c: np.ndarray
+    box_h: np.ndarray
+    box_v: np.ndarray
+    has_floor: bool
+    floor_h: float
+
+
+def rollout_world(fc) -> Optional[RolloutWorld]:
+    """Pack the step contexts of a forecast; None if the kernels do not cover them (not 3-D).
+
+    The step contexts are :meth:`Context.predict` of one context, which moves only the goal,
+    the sphere and the box centers: the other fields are read from the first.
+    """
+    steps = fc.step_contexts
+    first = context_arrays(steps[0]) if steps else None
+    if first is None:
+        return None
+    try:
+        goals = np.stack([c.goal for c in steps])
+        sph_c = np.stack([c.spheres.centers for c in steps])
+        box_c = np.stack([c.boxes.centers for c in steps])
+    except ValueError:  # shapes vary along the forecast: not a constant-velocity prediction
+        return None
+    return RolloutWorld(_f64(goals), first[1], _f64(sph_c), first[3], first[4], _f64(box_c),
+                        first[6], first[7], first[8], first[9])
+
+
+class RolloutBuffers(NamedTuple):
+    """Preallocated outputs of a rollout of N samples (reused while N, H, P stay)."""
+
+    qs: np.ndarray
+    qds: np.ndarray
+    points: np.ndarray
+    logdet: np.ndarray
+    status: np.ndarray
+    clear: np.ndarray
+
+
 class PandaFastPath:
     """Compiled kinematics, pull-backs and blend of one Panda policy.
 
@@ -232,6 +290,7 @@ class PandaFastPath:
         self.model = model
         self.expert_ids = [id(e) for e in experts]
         self.num_points = self.consts.radii.shape[0]
+        self._buffers: dict = {}
 
     def _alloc_kin(self, K: int):
         P = self.num_points
@@ -291,6 +350,93 @@ class PandaFastPath:
         return a, (logdet if want_logdet else None), kin, Pullback(A, b)
 
 
+    def buffers(self, N: int, H: int) -> RolloutBuffers:
+        """Output arrays for N samples over H steps, allocated once per (N, H).
+
+        The arrays are reused by the next rollout of the same size: callers copy what they
+        keep (the planner keeps only the costs).
+        """
+        key = (N, H)
+        buf = self._buffers.get(key)
+        if buf is None:
+            if len(self._buffers) > 16:  # iCEM uses a handful of population sizes
+                self._buffers.clear()
+            P = self.num_points
+            buf = RolloutBuffers(np.empty((N, H, 7)), np.empty((N, H, 7)),
+                                 np.empty((N, H, P, 3)), np.zeros((N, H)),
+                                 np.zeros(N, dtype=np.int64), np.empty((N, H)))
+            self._buffers[key] = buf
+        return buf
+
+    def rollout_world(self, fc) -> Optional[RolloutWorld]:
+        """:func:`rollout_world` of a forecast (None: not covered)."""
+        return rollout_world(fc)
+
+    def rollout(self, q0, qd0, world: RolloutWorld, beta, horizon: int, h: float,
+                substeps: int, ridge: float, want_logdet: bool = False, threads: int = 1,
+                block: int = ROLLOUT_BLOCK):
+        """Integrate N samples over the look-ahead (:func:`panda_rollout`).
+
+        Args:
+            q0, qd0: (N, 7) checked start states [rad], [rad/s].
+            world: :func:`rollout_world` of the forecast.
+            beta: (N, S, E) validated temperatures, S segments over the horizon.
+            horizon: H look-ahead steps; h: integration step [s]; substeps: per step.
+            ridge: relative ridge of the solve; want_logdet: fill the logdet.
+            threads: numba threads (1: the calling thread only).
+            block: samples per compiled step call (a cache trade-off; results do not
+                depend on it).
+
+        Returns:
+            ``(qs (N, H, 7), qds (N, H, 7), points (N, H, P, 3), logdet (N, H))`` in the
+            path's reusable buffers, or None when a solve met a zero pivot (the caller then
+            runs the reference, whose least-squares fallback the kernel does not port).
+        """
+        c, t, m = self.consts, self.table, self.model
+        beta = _f64(beta)
+        N, S = beta.shape[0], beta.shape[1]
+        seg = (np.arange(horizon, dtype=np.int64) * S) // horizon
+        buf = self.buffers(N, horizon)
+        args = (max(1, int(block)), _f64(q0), _f64(qd0), c.w_a, c.w_b, c.w_c, c.w_t, c.axis,
+                c.parents, c.support, c.point_joint, c.point_offset, c.radii, t.kinds, t.fpar,
+                t.vpar, t.span, t.idx, *world, beta, seg, float(ridge), _f64(m.a_max),
+                _f64(m.v_max), _f64(m.q_min), _f64(m.q_max), float(h), int(substeps),
+                bool(want_logdet), buf.qs, buf.qds, buf.points, buf.logdet, buf.status)
+        if threads > 1 and N > 1:
+            import numba
+
+            numba.set_num_threads(min(int(threads), numba.config.NUMBA_NUM_THREADS))
+            panda_rollout_parallel(min(int(threads), N), *args)
+        else:
+            panda_rollout(*args)
+        if buf.status.any():
+            return None
+        return buf.qs, buf.qds, buf.points, buf.logdet
+
+    def clearance(self, points, radii, fc, idx=None) -> np.ndarray:
+        """Compiled :func:`~hipbi_ros.core.rollout.trajectory_clearance` of the points
+        ``idx`` (None: all) of ``points`` (K, H, P, 3); returns (K, H) [m] (reused buffer
+        when ``points`` is this path's rollout buffer)."""
+        from hipbi_ros.core.rollout import trajectory_clearance
+
+        K, H, P = points.shape[:3]
+        sel = np.arange(P, dtype=np.int64) if idx is None else np.asarray(idx)
+        fh = fc.floor_height
+        if (points.shape[-1] != 3 or np.shape(radii) != (P,) or sel.ndim != 1
+                or sel.dtype.kind not in "iu" or np.any((sel < -P) | (sel >= P))
+                or np.shape(fc.sphere_centers) != (H, np.shape(fc.sphere_radii)[0], 3)
+                or np.shape(fc.box_centers) != (H, np.shape(fc.box_half)[0], 3)):
+            # the kernel does not check indices or shapes: the reference raises as numpy does
+            return trajectory_clearance(points, radii, fc, idx)
+        sel = np.ascontiguousarray(sel % P, dtype=np.int64)  # numpy's negative indices
+        buf = self._buffers.get((K, H))
+        out = buf.clear if buf is not None and buf.points is points else np.empty((K, H))
+        clearance(_f64(points), _f64(radii), sel, _f64(fc.sphere_centers),
+                  _f64(fc.sphere_radii), _f64(fc.box_centers), _f64(fc.box_half),
+                  fh is not None, 0.0 if fh is None else float(fh), out)
+        return out
+
+
 def _tiny_path() -> PandaFastPath:
     """A 2-point, one-expert-per-kind path with the runtime's argument types (for warm-up)."""
     from types import SimpleNamespace
@@ -311,9 +457,11 @@ def _tiny_path() -> PandaFastPath:
     vpar = np.stack([np.full((2, 7), -1.0), np.ones((2, 7))], axis=1)
     span = np.array([[0, 1], [0, 2], [0, 2], [0, 2], [0, 2], [0, 0], [0, 0]], dtype=np.int64)
     path.table = ExpertTable(kinds, _f64(fpar), _f64(vpar), span, np.arange(2, dtype=np.int64))
-    path.model = SimpleNamespace(radii=path.consts.radii, a_max=np.ones(7))
+    path.model = SimpleNamespace(radii=path.consts.radii, a_max=np.ones(7), v_max=np.ones(7),
+                                 q_min=-np.ones(7), q_max=np.ones(7))
     path.num_points = 2
     path.expert_ids = []
+    path._buffers = {}
     ctx = Context(np.zeros(3), spheres=Spheres(np.ones((1, 3)), np.ones(1), np.zeros((1, 3))),
                   boxes=Boxes(np.ones((1, 3)), np.ones((1, 3)), np.zeros((1, 3))),
                   floor_height=0.0)
@@ -321,11 +469,25 @@ def _tiny_path() -> PandaFastPath:
     return path
 
 
-def warm_up_kernels() -> None:
-    """Compile (or load from the cache) every kernel entry point on a tiny problem."""
+def warm_up_kernels(parallel: bool = False) -> None:
+    """Compile (or load from the cache) every kernel entry point on a tiny problem.
+
+    Args:
+        parallel: also the multi-threaded rollout (slower to compile; only planners with
+            ``threads > 1`` use it).
+    """
     path = _tiny_path()
     q, qd = np.full((1, 7), 0.1), np.full((1, 7), 0.2)
     kin = path.kinematics(q, qd)
     path.pullbacks_at(kin, path._warm_ctx)
     beta = np.full((1, 7), 1.0 / 7)
     path.step(q, qd, path._warm_ctx, beta, 1e-6, True)
+    from hipbi_ros.core.rollout import forecast
+
+    fc = forecast(path._warm_ctx, 2, 0.1, 2)
+    world = rollout_world(fc)
+    out = path.rollout(q, qd, world, beta[:, None], 2, 0.05, 2, 1e-6, True)
+    path.clearance(out[2], path.consts.radii, fc, [1])
+    if parallel:
+        path.rollout(np.repeat(q, 2, 0), np.repeat(qd, 2, 0), world,
+                     np.repeat(beta[:, None], 2, 0), 2, 0.05, 2, 1e-6, True, threads=2)

@@ -20,7 +20,7 @@ from hipbi_ros.core.exceptions import ConfigError, check_choice, check_finite, c
 from hipbi_ros.core.planners.distributions import DirichletSchedule
 from hipbi_ros.core.planners.icem import ICEM, ICEMConfig
 from hipbi_ros.core.policy import BlendedPolicy
-from hipbi_ros.core.rollout import TaskCost, forecast, simulate
+from hipbi_ros.core.rollout import PolicyRollout, TaskCost
 from hipbi_ros.core.types import Context
 
 
@@ -48,6 +48,8 @@ class HiPBIConfig:
             ever switched off. The paper relies on ``beta > 0`` for that; in floating point
             Dirichlet draws reach 1e-12, and a planner whose constant-velocity prediction
             misses an obstacle's reversal would otherwise turn its avoidance off.
+        threads: threads of the compiled Panda rollout (1 = the planner's own thread; the
+            controller runs on another core in the live stack). Plans do not depend on it.
     """
 
     horizon: int = 25
@@ -65,6 +67,7 @@ class HiPBIConfig:
     seed: int = 0
     replan_every: int = 1
     beta_floor: float = 0.0
+    threads: int = 1
 
     def __post_init__(self):
         check_range("horizon", self.horizon, 1)
@@ -75,6 +78,7 @@ class HiPBIConfig:
         check_choice("execute", self.execute, ("best", "mean"))
         check_range("replan_every", self.replan_every, 1)
         check_range("beta_floor", self.beta_floor, 0.0, 0.5)
+        check_range("threads", self.threads, 1)
 
 
 class HiPBIPlan(NamedTuple):
@@ -121,7 +125,8 @@ class HiPBIPlanner:
             raise ConfigError(
                 f"beta_floor: expected < 1/E = {1.0 / E:.3g} for {E} experts, got {config.beta_floor}"
             )
-        self._state = None
+        self.rollout = PolicyRollout(policy, config.horizon, config.dt, config.substeps,
+                                     config.threads)
         self.icem = ICEM(self.dist, self._evaluate, config.icem, np.random.default_rng(config.seed))
 
     def effective(self, beta: np.ndarray) -> np.ndarray:
@@ -144,26 +149,12 @@ class HiPBIPlanner:
         return self.config.icem.sample_count() * self.config.horizon * self.config.substeps
 
     def _evaluate(self, samples: np.ndarray) -> np.ndarray:
-        cfg = self.config
-        q, qd, ctx, fc = self._state
         N = samples.shape[0]
-        S, H = cfg.segments, cfg.horizon
-        want_logdet = self.cost.lambda_pi != 0
-        policy = self.policy
-
         eff = self.effective(samples)
-        check_beta(eff.reshape(-1, eff.shape[-1]), eff.shape[-1], N * S)
-        # One contiguous (N, E) block per segment, not a strided view per integration step.
-        seg = [np.ascontiguousarray(eff[:, i]) for i in range(S)]
-
-        def action(k, qk, qdk, ctx_k):
-            # simulate reuses the step's kinematics points for the cost.
-            return policy.step(qk, qdk, ctx_k, seg[k * S // H], want_logdet)
-
-        traj = simulate(
-            policy.model, np.repeat(q, N, 0), np.repeat(qd, N, 0), ctx, action, H, cfg.dt,
-            cfg.substeps, fc, kinematics=policy.kinematics,
-        )
+        check_beta(eff.reshape(-1, eff.shape[-1]), eff.shape[-1], N * self.config.segments)
+        traj = self.rollout(eff, want_logdet=getattr(self.cost, "lambda_pi", 0.0) != 0)
+        if isinstance(self.cost, TaskCost):
+            return self.cost(traj, clearance=self.rollout.clearance)
         return self.cost(traj)
 
     def command(self, q, qd, ctx: Context) -> HiPBIPlan:
@@ -171,8 +162,7 @@ class HiPBIPlanner:
         q, qd = self.policy.model.check_state(q, qd)
         check_finite("q", q)
         check_finite("qd", qd)
-        cfg = self.config
-        self._state = (q[:1], qd[:1], ctx, forecast(ctx, cfg.horizon, cfg.dt, cfg.substeps))
+        self.rollout.reset(q[:1], qd[:1], ctx)
         res = self.icem.optimize()
         schedule = res.best if self.config.execute == "best" else self.dist.mean_sample()
         schedule = self.effective(schedule)
