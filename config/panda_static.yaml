@@ -11,6 +11,18 @@
       n_obstacles: 3        # the bridge's episode; hipbi-bench sweeps --obstacles
       max_time: 20.0          # episode length [s]
       goal_tolerance: 0.05    # target radius [m]
+      # Spheres on the arm's way between the targets (sim_bridge/panda_scene.py): the arc of
+      # the hand around the base between neighbouring boxes, the straight cut past the base
+      # column between opposite ones; crowded into a wall on one stretch of it.
+      path: hand              # hand | segment
+      arc_radius: 0.54        # the hand's arc around the base [m]
+      path_fraction: [0.3, 0.7]   # stretch of the way from the intermediate target
+      cluster: 0.08           # half width of the wall's stretch (fraction of the way); 0 = spread
+      lateral: 0.12           # horizontal offset across the way [m]
+      path_height: [0.2, 0.42]    # sphere centre height [m] (targets at 0.32)
+      sphere_radius: [0.04, 0.07] # [m]
+      axis_clearance: 0.15    # gap to the base's vertical axis [m]
+      target_clearance: 0.12  # gap to either target [m]
       floor_height: 0.0       # table top [m] (floor expert, cost)
     model:
       margin: 0.0             # share of the official limits kept in reserve
@@ -26,7 +38,8 @@
       goal_weight: 1.0        # per m of mean end-effector goal distance
       terminal_weight: 2.0    # per m of final goal distance
       collision_weight: 100.0 # per fraction of the look-ahead in collision
-      margin: 0.02            # planned clearance below which a step counts as collision [m]
+      margin: 0.01            # planned clearance below which a step counts as collision [m]
+                              # (0.02 held the forearm off spheres it could pass)
       lambda_pi: 0.0          # paper: 0
     hipbi:
       horizon: 25             # look-ahead steps (paper: 25 = 2.5 s at 10 Hz)

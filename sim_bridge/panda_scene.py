@@ -7,16 +7,34 @@ intermediate box and a distinct goal box; the arm first has to bring its end eff
 ``panda_grasptarget`` point) to ``goal_height`` above the intermediate box's top, then to the
 same point above the goal box. A target counts as reached within ``goal_tolerance``.
 
-Obstacles (``n_obstacles`` spheres) block the way from the intermediate to the goal box: their
-anchors lie along the straight segment between the two targets (where a myopic attractor
-pulls the hand), within ``lateral`` of it at a height in ``path_height``, away from both
-targets, the boxes, the base's vertical axis and the arm's start pose (rejection sampling).
+Obstacles (``n_obstacles`` spheres) block the arm's way from the intermediate to the goal box
+("placed between them ... obstruct the path of the 7DoF manipulator", paper). Their anchors
+lie on a way between the two targets, at a fraction in ``path_fraction`` of it, within
+``lateral`` of it horizontally and at a height in ``path_height``, away from both targets, the
+boxes, the base's vertical axis and the arm's start pose (rejection sampling). ``path`` says
+what the way is:
+
+- ``hand`` (default): where the arm actually sweeps. Between neighbouring boxes the hand swings
+  around the base on an arc (radius ~0.5-0.6 m, at 0.29-0.33 m height) with the forearm inside
+  and above it, so the way is the horizontal arc of radius ``arc_radius`` about the base's
+  axis, the short way from one target's bearing to the other's (lateral = radial offset).
+  Between opposite boxes the hand cuts across, passing the base column at ~0.12 m, so the way
+  is the straight segment between the targets, the part clear of the column by
+  ``axis_clearance``.
+- ``segment``: always the straight segment between the targets (where a myopic attractor
+  pulls the hand); for opposite boxes most of it is the base column, so the spheres end up
+  near the targets.
+
+With ``cluster > 0`` the anchors crowd on one seeded stretch of the way (``+-cluster`` of its
+length around a point drawn in ``path_fraction``; a new stretch after 200 rejected draws), a
+wall across the hand's way in front of which a fixed blend of attractor and repulsors stalls
+(a local minimum of several links against several spheres), as in the paper's Fig. 4.
 
 - ``static``: 0..5 spheres at rest at the anchors.
 - ``dynamic``: 1..5 spheres moving at constant velocity (speed in ``speed``), each bouncing
   (velocity reversed) at the ends of a segment of half length ``travel`` through its anchor,
-  across the path (a random direction in the plane of the vertical and the horizontal normal
-  of the path), so it stays in the path between the boxes.
+  across the way (a random direction in the plane of the vertical and the way's horizontal
+  normal), so it stays in the path between the boxes.
 
 Control: every ``step(acc)`` integrates the commanded joint acceleration (7,) [rad/s^2] for
 ``1 / control_hz`` seconds with :meth:`PandaModel.integrate` (the official Panda limits) and
@@ -52,6 +70,7 @@ from hipbi_ros.core.types import Boxes, Context, Spheres
 
 SETTINGS = ("static", "dynamic")
 PHASES = ("intermediate", "final")
+PATHS = ("hand", "segment")
 #: Box placements around the base [deg].
 BOX_ANGLES = (-135.0, -45.0, 45.0, 135.0)
 
@@ -69,9 +88,14 @@ class PandaSceneConfig:
         table_half: half extents of the table top (its top face at z = 0) [m].
         floor_depth: floor plane below the table top [m].
         sphere_radius: range of obstacle radii [m].
-        path_fraction: where along the segment from the intermediate to the goal target the
-            anchors lie; lateral: their horizontal offset across it [m]; path_height: range
-            of their height [m]; axis_clearance: minimum gap to the base's vertical axis [m].
+        path: the way the anchors lie on, ``hand`` or ``segment`` (module docstring).
+        arc_radius: radius of the way around the base between neighbouring boxes [m].
+        path_fraction: where along the way from the intermediate to the goal target the
+            anchors lie; cluster: if > 0, the anchors crowd within this fraction of one
+            seeded point of that range (a wall across the way), else they spread over it
+            (module docstring);
+            lateral: their horizontal offset across it [m]; path_height: range of their
+            height [m]; axis_clearance: minimum gap to the base's vertical axis [m].
         target_clearance: minimum gap between a sphere and either target [m].
         speed: range of the dynamic spheres' speeds [m/s]; travel: half length of the segment
             each bounces along [m].
@@ -87,10 +111,13 @@ class PandaSceneConfig:
     table_half: tuple = (0.9, 0.9, 0.02)
     floor_depth: float = 0.75
     sphere_radius: tuple = (0.04, 0.07)
-    path_fraction: tuple = (0.2, 0.8)
+    path: str = "hand"
+    arc_radius: float = 0.54
+    path_fraction: tuple = (0.3, 0.7)
+    cluster: float = 0.08
     lateral: float = 0.12
-    path_height: tuple = (0.22, 0.5)
-    axis_clearance: float = 0.25
+    path_height: tuple = (0.2, 0.42)
+    axis_clearance: float = 0.15
     target_clearance: float = 0.12
     speed: tuple = (0.05, 0.2)
     travel: float = 0.15
@@ -101,6 +128,14 @@ class PandaSceneConfig:
         check_range("max_time", self.max_time, 0.0, low_open=True)
         check_range("goal_tolerance", self.goal_tolerance, 0.0, low_open=True)
         check_range("box_distance", self.box_distance, 0.2, 0.85)
+        check_choice("path", self.path, PATHS)
+        check_range("arc_radius", self.arc_radius, 0.2, 0.85)
+        check_range("lateral", self.lateral, 0.0)
+        check_range("cluster", self.cluster, 0.0, 1.0)
+        check_range("axis_clearance", self.axis_clearance, 0.0)
+        check_range("target_clearance", self.target_clearance, 0.0)
+        check_range("travel", self.travel, 0.0)
+        check_range("path_fraction[1]", self.path_fraction[1], 0.0, 1.0)
         for name in ("sphere_radius", "path_height", "path_fraction", "speed"):
             lo, hi = getattr(self, name)
             check_range(f"{name}[0]", lo, 0.0)
@@ -256,20 +291,23 @@ class PandaScene:
         for b in self._spheres_ids:
             pb.removeBody(b, physicsClientId=self._cid)
         self._spheres_ids = []
-        t0 = self.targets[self.intermediate_box]
-        t1 = self.targets[self.goal_box]
-        along = t1 - t0
-        side = np.cross([0.0, 0.0, 1.0], along)
-        side /= np.linalg.norm(side)
+        way = self._way()
         centers, radii, axes, amps, offs, rates = [], [], [], [], [], []
         dynamic = self.setting == "dynamic"
+        lo, hi = c.path_fraction
         tries = 0
         while len(centers) < n:
+            if c.cluster > 0.0 and tries % 200 == 0:
+                # One stretch of the way, where the spheres crowd into a wall (a new stretch
+                # when this one is full or blocked, e.g. by the base column).
+                mid = rng.uniform(*c.path_fraction)
+                lo = max(c.path_fraction[0], mid - c.cluster)
+                hi = min(c.path_fraction[1], mid + c.cluster)
             tries += 1
             if tries > 5000:
                 raise RuntimeError(f"could not place {n} spheres (seed {self.seed})")
-            f = rng.uniform(*c.path_fraction)
-            p = t0 + f * along + rng.uniform(-c.lateral, c.lateral) * side
+            p, side = way(rng.uniform(lo, hi))
+            p = p + rng.uniform(-c.lateral, c.lateral) * side
             p[2] = rng.uniform(*c.path_height)
             r = rng.uniform(*c.sphere_radius)
             u, amp = np.zeros(3), 0.0
@@ -299,6 +337,31 @@ class PandaScene:
                                        physicsClientId=self._cid)
             body = pb.createMultiBody(0, shape, vis, p, physicsClientId=self._cid)
             self._spheres_ids.append(body)
+
+    def _way(self):
+        """The anchors' way (``config.path``): ``f -> (point (3,) [m], horizontal normal (3,))``.
+
+        ``f`` in [0, 1] runs from the intermediate (0) to the goal target (1).
+        """
+        c = self.config
+        t0 = self.targets[self.intermediate_box]
+        t1 = self.targets[self.goal_box]
+        a0, a1 = np.arctan2(t0[1], t0[0]), np.arctan2(t1[1], t1[0])
+        turn = np.angle(np.exp(1j * (a1 - a0)))  # the short way, in (-pi, pi]
+        if c.path == "hand" and abs(turn) < 0.75 * np.pi:  # neighbouring boxes: the arc
+
+            def arc(f):
+                a = a0 + f * turn
+                radial = np.array([np.cos(a), np.sin(a), 0.0])
+                p = c.arc_radius * radial
+                p[2] = (1 - f) * t0[2] + f * t1[2]
+                return p, radial
+
+            return arc
+        along = t1 - t0
+        side = np.cross([0.0, 0.0, 1.0], along)
+        side /= np.linalg.norm(side)
+        return lambda f: (t0 + f * along, side)
 
     def _free(self, sweep, r, centers, radii) -> bool:
         """Whether a sphere of radius r at any of the ``sweep`` centres (N, 3) is out of the way.

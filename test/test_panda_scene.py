@@ -47,15 +47,107 @@ def test_static_spheres_rest_between_the_boxes(scene):
     scene.reset(2, "static", 5)
     assert scene.sphere_centers.shape == (5, 3)
     np.testing.assert_array_equal(scene.sphere_vel, 0.0)
-    t0, t1 = scene.targets[scene.intermediate_box], scene.final_target
-    u = t1 - t0
-    f = (scene.sphere_centers - t0) @ u / (u @ u)
-    assert np.all((f > 0.1) & (f < 0.9))  # along the way from one target to the other
     before = scene.sphere_centers.copy()
     scene.step(np.zeros(7))
     np.testing.assert_array_equal(scene.sphere_centers, before)
     scene.reset(2, "static", 0)
     assert scene.context().spheres.centers.shape == (0, 3)
+
+
+def _bearing(p):
+    return np.arctan2(p[..., 1], p[..., 0])
+
+
+def test_spheres_lie_on_the_arms_way_between_the_targets(scene):
+    c = scene.config
+    kinds = set()
+    for seed in range(16):
+        scene.reset(seed, "static", 5)
+        t0, t1 = scene.targets[scene.intermediate_box], scene.final_target
+        p = scene.sphere_centers
+        assert np.all((p[:, 2] >= c.path_height[0]) & (p[:, 2] <= c.path_height[1]))
+        turn = np.angle(np.exp(1j * (_bearing(t1) - _bearing(t0))))
+        if abs(turn) < 2.0:  # neighbouring boxes: on the arc around the base
+            kinds.add("arc")
+            rho = np.linalg.norm(p[:, :2], axis=1)
+            assert np.all(np.abs(rho - c.arc_radius) <= c.lateral + 1e-9)
+            f = np.angle(np.exp(1j * (_bearing(p) - _bearing(t0)))) / turn
+            assert np.all((f >= c.path_fraction[0] - 1e-9) & (f <= c.path_fraction[1] + 1e-9))
+        else:  # opposite boxes: on the straight segment, past the base column
+            kinds.add("segment")
+            u = (t1 - t0)[:2]
+            d = p[:, :2] - t0[:2]
+            f = d @ u / (u @ u)
+            off = np.abs(u[0] * d[:, 1] - u[1] * d[:, 0]) / np.linalg.norm(u)
+            assert np.all((f >= c.path_fraction[0] - 1e-9) & (f <= c.path_fraction[1] + 1e-9))
+            assert np.all(off <= c.lateral + 1e-9)
+        gap = np.linalg.norm(p[:, :2], axis=1) - scene.sphere_radii
+        assert np.all(gap >= c.axis_clearance)
+    assert kinds == {"arc", "segment"}
+
+
+def _arc_fractions(s):
+    t0, t1 = s.targets[s.intermediate_box], s.final_target
+    turn = np.angle(np.exp(1j * (_bearing(t1) - _bearing(t0))))
+    if abs(turn) > 2.0:
+        return None  # opposite boxes
+    return np.angle(np.exp(1j * (_bearing(s.sphere_centers) - _bearing(t0)))) / turn
+
+
+def test_cluster_crowds_the_spheres_into_a_wall():
+    spreads = {}
+    for cluster in (0.0, 0.08):
+        with PandaScene(PandaSceneConfig(cluster=cluster)) as s:
+            out = []
+            for seed in range(16):
+                s.reset(seed, "static", 3)
+                f = _arc_fractions(s)
+                if f is not None:
+                    out.append(np.ptp(f))
+            spreads[cluster] = np.array(out)
+    assert np.median(spreads[0.08]) <= 2 * 0.08 + 1e-9
+    assert np.mean(spreads[0.08]) < np.mean(spreads[0.0])
+
+
+def test_spheres_never_cover_a_target(scene):
+    c = scene.config
+    for setting in ("static", "dynamic"):
+        for seed in range(12):
+            scene.reset(seed, setting, 5)
+            anchor = scene.sphere_centers - scene._off[:, None] * scene._axis
+            sweep = anchor[:, None] + np.linspace(-1, 1, 9)[None, :, None] * (
+                scene._amp[:, None, None] * scene._axis[:, None])
+            for t in (scene.targets[scene.intermediate_box], scene.final_target):
+                gap = np.linalg.norm(sweep - t, axis=-1) - scene.sphere_radii[:, None]
+                assert np.all(gap >= c.target_clearance)
+
+
+def test_segment_way_keeps_the_spheres_along_the_straight_line():
+    cfg = PandaSceneConfig(path="segment", path_height=(0.22, 0.5), axis_clearance=0.25)
+    with PandaScene(cfg) as s:
+        s.reset(2, "static", 5)
+        t0, t1 = s.targets[s.intermediate_box], s.final_target
+        u = t1 - t0
+        f = (s.sphere_centers - t0) @ u / (u @ u)
+        assert np.all((f > 0.1) & (f < 0.9))
+        again = s.sphere_centers.copy()
+        s.reset(2, "static", 5)
+        np.testing.assert_array_equal(s.sphere_centers, again)
+
+
+def test_scene_config_is_validated():
+    with pytest.raises(UnknownNameError, match="path: unknown value 'arc'"):
+        PandaSceneConfig(path="arc")
+    with pytest.raises(ConfigError, match=r"arc_radius: expected a value in \[0.2, 0.85\]"):
+        PandaSceneConfig(arc_radius=1.0)
+    with pytest.raises(ConfigError, match="lateral"):
+        PandaSceneConfig(lateral=-0.1)
+    with pytest.raises(ConfigError, match=r"cluster: expected a value in \[0.0, 1.0\]"):
+        PandaSceneConfig(cluster=2.0)
+    with pytest.raises(ConfigError, match="path_fraction"):
+        PandaSceneConfig(path_fraction=(0.2, 1.5))
+    with pytest.raises(ConfigError, match="path_height"):
+        PandaSceneConfig(path_height=(0.4, 0.3))
 
 
 def test_dynamic_spheres_move_at_constant_velocity_and_bounce(scene):
