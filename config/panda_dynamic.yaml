@@ -68,6 +68,6 @@
     controller:
       rate: 200.0             # controller tick [Hz]
     planner:
-      rate: 2.0               # live planning rate [Hz]: what this 2-core machine holds
-                              # (~350 ms per cycle at population 32, see README "Speed");
+      rate: 10.0              # live planning rate [Hz], the paper's (~40 ms per cycle at
+                              # population 32 on the compiled path, see README "Speed");
                               # the benchmarks plan at bench.plan_hz in simulated time

@@ -56,7 +56,8 @@ class DeadlineLoop:
         """Tick now instead of at the next deadline, and re-phase the schedule to now.
 
         The controller kicks on every fresh joint state: the command for it goes out at once
-        (like ros2_control's read - update - write), not up to one period later.
+        (like ros2_control's read - update - write), not up to one period later. A kick less
+        than half a period after the last tick is deferred to the next deadline.
         """
         self._kick.set()
 
@@ -65,6 +66,7 @@ class DeadlineLoop:
         while not self._stop.is_set():
             if not self.alive():  # the ROS context is shut down: nothing may publish now
                 break
+            started = time.monotonic()
             try:
                 self.fn()
             except Exception as e:  # noqa: BLE001 - a bad tick must not kill the loop
@@ -78,15 +80,27 @@ class DeadlineLoop:
             deadline += self.period
             delay = deadline - time.monotonic()
             if delay > 0:
-                if self._kick.wait(delay):
-                    self.kicks += 1
+                if self._wait_kick(deadline, started):
                     deadline = time.monotonic()
-                self._kick.clear()
             elif delay < -self.period or not self.catch_up:
                 # Late: restart the schedule from now rather than burst to catch up (with
                 # catch_up, up to one period of lateness is made up to hold the rate).
                 self.overruns += delay < -self.period
                 deadline = time.monotonic()
+
+
+    def _wait_kick(self, deadline: float, started: float) -> bool:
+        """Sleep until ``deadline``; True if a kick came at least half a period after the
+        last tick started (tick now). An earlier kick keeps the schedule (the state waits at
+        most one period), so that kicks never add ticks beyond about ``rate``."""
+        while True:
+            delay = deadline - time.monotonic()
+            if delay <= 0 or not self._kick.wait(delay):
+                return False
+            self._kick.clear()
+            if time.monotonic() - started >= 0.5 * self.period:
+                self.kicks += 1
+                return True
 
 
 class Meter:
