@@ -7,7 +7,7 @@ simplex, the bag holds every topic with the expected types and counts, every nod
 on SIGINT.
 
 Rates are kept low enough for a loaded, shared 2-core machine (planar: controller 250 Hz,
-planner 1 Hz, 12.5 world steps per second; Panda: controller 200 Hz, planner 1 Hz, physics
+planner 1 Hz, 12.5 world steps per second; Panda: controller 200 Hz, planner 4 Hz, physics
 100 Hz; the demo's measured numbers are in the README).
 """
 
@@ -34,9 +34,10 @@ EXPECTED_TYPES = {
 }
 # Planar: 12.5 world steps per plan; a planning cycle (~0.2 s alone, up to ~0.6 s on a loaded
 # 2-core machine) fits the planner period with room to spare. Panda: the scenario file's
-# physics and controller rates; a plan per second (a cycle takes up to ~0.65 s under load).
+# physics and controller rates; 4 plans per second (a compiled cycle takes ~45 ms alone,
+# up to ~200 ms on a loaded machine at the planner's nice level).
 RATES = {"controller.rate": 250.0, "planner.rate": 1.0, "sim.rate": 12.5}
-PANDA_RATES = {"controller.rate": 200.0, "planner.rate": 1.0, "sim.rate": 100.0}
+PANDA_RATES = {"controller.rate": 200.0, "planner.rate": 4.0, "sim.rate": 100.0}
 # Half the paper's iCEM population: headroom for a cycle on a machine shared with other jobs
 # (the Panda scenario file already plans with 32).
 EXTRA = ["hipbi.icem.population:=32"]
