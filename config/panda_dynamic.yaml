@@ -42,6 +42,9 @@
       collision_weight: 100.0 # per fraction of the look-ahead in collision
       margin: 0.01            # planned clearance below which a step counts as collision [m]
                               # (0.02 held the forearm off spheres it could pass)
+      self_margin: 0.01       # planned self-collision sphere clearance below which a step
+                              # counts as collision [m] (PyBullet saw a link2-hand contact
+                              # at a sphere clearance of 5 mm)
       lambda_pi: 0.0          # paper: 0
     hipbi:
       horizon: 25             # look-ahead steps (paper: 25 = 2.5 s at 10 Hz)

@@ -211,6 +211,12 @@ def build(params: dict, lookahead: Optional[int] = None, seed: Optional[int] = N
         cost_kw["points"] = tuple(int(i) for i in model.arm_points)
     if isinstance(cost_kw.get("points"), list):
         cost_kw["points"] = tuple(int(i) for i in cost_kw["points"])
+    if name.startswith("panda") and "pairs" not in cost_kw:
+        # Self-collision counts as collision too, over the self-collision expert's pairs.
+        sc = [e for e in experts if getattr(e, "name", None) == "self_collision"]
+        cost_kw["pairs"] = tuple(map(tuple, sc[0].pairs.tolist())) if sc else None
+    if isinstance(cost_kw.get("pairs"), list):
+        cost_kw["pairs"] = tuple(tuple(int(i) for i in p) for p in cost_kw["pairs"])
     cost = _construct(TaskCost, cost_kw, "cost")
     return Scenario(name, params, policy, weights, hipbi, icem_mpc, cost)
 

@@ -18,7 +18,8 @@ from hipbi_ros.core.models.point_mass import PointMass
 from hipbi_ros.core.planners.hipbi import HiPBIConfig, HiPBIPlanner
 from hipbi_ros.core.planners.icem import ICEMConfig
 from hipbi_ros.core.policy import BlendedPolicy
-from hipbi_ros.core.rollout import PolicyRollout, TaskCost, trajectory_clearance
+from hipbi_ros.core.rollout import (PolicyRollout, TaskCost, pair_clearance,
+                                   trajectory_clearance)
 from hipbi_ros.core.types import Boxes, Context, Spheres
 
 pytestmark = pytest.mark.skipif(not fast.available(), reason="numba is not installed")
@@ -105,8 +106,14 @@ def test_compiled_rollout_and_cost_equal_the_reference(model, policies, world, N
     for points in (None, idx):
         np.testing.assert_allclose(fast_r.clearance(tf.points, tf.radii, fc, points),
                                    trajectory_clearance(tr.points, tr.radii, fc, points), **TOL)
-    for cost in (TaskCost(margin=0.02, points=idx), TaskCost(lambda_pi=0.1, terminal_weight=2.0)):
-        np.testing.assert_allclose(cost(tf, clearance=fast_r.clearance), cost(tr), **TOL)
+    pairs = model.self_collision_pairs()
+    np.testing.assert_allclose(fast_r.self_clearance(tf.points, tf.radii, pairs),
+                               pair_clearance(tr.points, tr.radii, pairs), **TOL)
+    for cost in (TaskCost(margin=0.02, points=idx), TaskCost(lambda_pi=0.1, terminal_weight=2.0),
+                 TaskCost(margin=0.02, points=idx, pairs=pairs, self_margin=0.03)):
+        np.testing.assert_allclose(
+            cost(tf, clearance=fast_r.clearance, self_clearance=fast_r.self_clearance),
+            cost(tr), **TOL)
 
 
 @pytest.mark.parametrize("world", sorted(WORLDS))
@@ -186,7 +193,8 @@ def test_hipbi_plans_identically_on_the_compiled_and_the_reference_path(model, p
                                                                        seed):
     rng = np.random.default_rng(100 + seed)
     cost = TaskCost(terminal_weight=2.0, collision_weight=100.0, margin=0.02,
-                    points=tuple(int(i) for i in model.arm_points))
+                    points=tuple(int(i) for i in model.arm_points),
+                    pairs=model.self_collision_pairs(), self_margin=0.03)
     planners = [HiPBIPlanner(p, cost, _cfg(seed)) for p in policies]
     q, qd = _start(rng, seed == 2)
     ctx = _context(model, q, rng, **WORLDS["moving"])
@@ -258,6 +266,51 @@ def test_bad_clearance_indices_raise_as_the_reference(model, policies):
                                trajectory_clearance(traj.points, traj.radii, fc, (-1, 2)), **TOL)
 
 
+def test_compiled_self_clearance_equals_the_reference_on_colliding_poses(model, policies):
+    """Poses across the joint ranges (a fifth of them self-colliding), the default pairs, a
+    subset, negative indices, none, NaN: the compiled pair clearance is the reference's."""
+    rng = np.random.default_rng(12)
+    K, H = 40, 5
+    q = rng.uniform(Q_MIN, Q_MAX, (K * H, 7))
+    kin = model.kinematics(q, np.zeros_like(q))
+    pts = kin.points.reshape(K, H, -1, 3)
+    path = policies[0].fast_path()
+    pairs = model.self_collision_pairs()
+    ref = pair_clearance(pts, kin.radii, pairs)
+    assert 0.05 < np.mean(ref < 0) < 0.5
+    for pp in (pairs, pairs[::7], np.array([[-1, 7], [3, -20]]), np.zeros((0, 2), int)):
+        np.testing.assert_allclose(path.self_clearance(pts, kin.radii, pp),
+                                   pair_clearance(pts, kin.radii, pp), **TOL)
+    pts = pts.copy()
+    pts[3, 2, pairs[5, 0], 1] = np.nan
+    got = path.self_clearance(pts, kin.radii, pairs)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(pair_clearance(pts, kin.radii, pairs)))
+    assert np.isnan(got[3, 2]) and np.isnan(got).sum() == 1
+    with pytest.raises(IndexError):
+        path.self_clearance(pts, kin.radii, [[0, model.num_points]])
+
+
+def test_cost_scores_self_collision_on_both_paths(model, policies):
+    """The planner's cost (compiled clearances) is the reference's with the self-collision
+    term, and the term raises the cost of rollouts from a self-colliding pose."""
+    rng = np.random.default_rng(13)
+    pairs = model.self_collision_pairs()
+    qs = rng.uniform(Q_MIN, Q_MAX, (200, 7))
+    kin = model.kinematics(qs, np.zeros_like(qs))
+    s = pair_clearance(kin.points[:, None], kin.radii, pairs)[:, 0]
+    q, qd = qs[np.argmax(s < -0.03)], np.zeros(7)  # a pose deep in self-collision
+    ctx = _context(model, q, rng, spheres=0, moving=False, boxes=0, floor=False)
+    beta = _betas(rng, 16, 1, policies[0].num_experts)
+    r = PolicyRollout(policies[0], H, DT, SUB)
+    r.reset(q[None], qd[None], ctx)
+    traj = r(beta)
+    cost = TaskCost(pairs=pairs)
+    with_pairs = cost(traj, clearance=r.clearance, self_clearance=r.self_clearance)
+    np.testing.assert_allclose(with_pairs, cost(traj), **TOL)
+    without = dataclasses.replace(cost, pairs=None)(traj)
+    assert np.all(with_pairs >= without) and np.any(with_pairs > without)
+
+
 def test_threads_must_be_positive(model, policies):
     with pytest.raises(Exception, match="threads"):
         HiPBIConfig(threads=0)
@@ -270,7 +323,7 @@ def test_warm_up_compiles_the_rollout_kernels_once(model, policies):
     assert fast.warm_up() >= 0.0
     from hipbi_ros.core.fast import rollout
 
-    for f in (rollout.panda_rollout, rollout.clearance):
+    for f in (rollout.panda_rollout, rollout.clearance, rollout.pair_clearance):
         assert len(f.signatures) == 1, f
     cfg = dataclasses.replace(_cfg(0), threads=2)
     assert cfg.threads == 2

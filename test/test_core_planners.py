@@ -7,6 +7,8 @@ circle in between, and the planar experts goal + circle + damping + curl pair (E
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -361,3 +363,73 @@ def test_rmpflow_wrong_weights_message_names_weights():
     policy, _, _ = _system()
     with pytest.raises(ShapeError, match=r"^weights: "):
         RMPflow(policy, np.ones(4))
+
+
+def _pair_trajectory(gap: float):
+    """One rollout of 3 steps: two spheres of radius 0.05 m,, ``gap`` apart at step 1
+    (0.3 m elsewhere), no obstacles; point 0 sits on the goal."""
+    from hipbi_ros.core.rollout import Trajectory
+
+    ctx = Context(goal=np.zeros(3))
+    fc = forecast(ctx, 3, 0.1)
+    points = np.zeros((1, 3, 3, 3))
+    points[0, :, 2, 0] = 0.1 + 0.3  # sphere 2 is 0.3 m clear of sphere 1 (at the origin)
+    points[0, 1, 2, 0] = 0.1 + gap
+    radii = np.array([0.0, 0.05, 0.05])
+    return Trajectory(points, np.zeros((1, 3, 7)), np.zeros((1, 3, 7)), radii,
+                      fc.end_contexts, np.zeros((1, 3)), fc)
+
+
+def test_pair_clearance_is_the_self_collision_experts_clearance():
+    from hipbi_ros.core.rollout import pair_clearance
+
+    traj = _pair_trajectory(-0.02)
+    np.testing.assert_allclose(pair_clearance(traj.points, traj.radii, ((1, 2),)),
+                               [[0.3, -0.02, 0.3]], atol=1e-12)
+    assert np.all(pair_clearance(traj.points, traj.radii, ()) == np.inf)
+
+
+def test_overlapping_self_collision_spheres_count_as_a_collision_step():
+    cost = TaskCost(goal_weight=0.0, terminal_weight=0.0, collision_weight=3.0,
+                    pairs=((1, 2),), self_margin=0.01)
+    assert cost(_pair_trajectory(-0.02))[0] == pytest.approx(1.0)  # one step of three
+    assert cost(_pair_trajectory(0.005))[0] == pytest.approx(1.0)  # inside self_margin
+    assert cost(_pair_trajectory(0.02))[0] == 0.0
+    # Without pairs the same overlap is free: the planar cost has no self-collision term.
+    assert dataclasses.replace(cost, pairs=None)(_pair_trajectory(-0.02))[0] == 0.0
+
+
+def test_task_cost_rejects_pairs_that_are_not_index_pairs():
+    with pytest.raises(ShapeError, match="pairs"):
+        TaskCost(pairs=((1, 2, 3),))
+    with pytest.raises(ShapeError, match="pairs"):
+        TaskCost(pairs=((0.5, 1.0),))
+    with pytest.raises(ConfigError, match="self_margin"):
+        TaskCost(self_margin=float("nan"))
+    assert TaskCost(pairs=[[1, 2]]).pairs == ((1, 2),)
+
+
+def test_planar_task_cost_is_unchanged_by_the_self_collision_term():
+    """Seeded point-mass rollouts cost what they cost before the self-collision term (the
+    values of the cost without ``pairs``, recorded from that code)."""
+    rng = np.random.default_rng(11)
+    ctx = Context(
+        goal=np.array([1.0, 2.0]), goal_velocity=np.array([0.1, 0.0]),
+        spheres=Spheres(rng.uniform(-5, 5, (3, 2)), rng.uniform(0.5, 2, 3),
+                        rng.uniform(-0.3, 0.3, (3, 2))),
+        boxes=Boxes(rng.uniform(-5, 5, (2, 2)), rng.uniform(0.5, 2, (2, 2)),
+                    rng.uniform(-0.3, 0.3, (2, 2))),
+    )
+    model = PointMass(a_max=1.0, v_max=2.0, radius=0.5)
+    K, H = 16, 6
+    q0 = rng.uniform(-6, 6, (K, 2))
+    acc = rng.uniform(-1, 1, (K, H, 2))
+    traj = simulate(model, q0, np.zeros((K, 2)), ctx, lambda k, q, qd, c: (acc[:, k], None),
+                    H, 1.0)
+    cost = TaskCost(goal_weight=0.5, terminal_weight=2.0, collision_weight=100.0, margin=0.3)
+    assert cost.pairs is None
+    before = [93.21135470059042, 35.42501541966875, 33.61527026668634, 26.43829830416177,
+              66.57616761358099, 63.170403811763066, 25.474813606154594, 58.12533142290343,
+              96.0901336047776, 21.662545743640884, 32.23442565350767, 35.47642295618153,
+              49.329939962410805, 39.72236768442364, 9.951646195027594, 43.721305866904736]
+    np.testing.assert_allclose(cost(traj), before, rtol=1e-14, atol=0.0)

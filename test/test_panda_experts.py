@@ -185,3 +185,27 @@ def test_floor_expert_pushes_up_near_the_floor_and_vanishes_without_one(model, c
     none = Context(goal=ctx.goal, floor_height=None)
     assert e.task_map(kin, none).x.shape == (1, 0)
     np.testing.assert_array_equal(e.pullback(kin, none).A, 0.0)
+
+
+@pytest.mark.parametrize("env", ["panda_static", "panda_dynamic"])
+def test_panda_scenario_cost_scores_the_self_collision_experts_pairs(env):
+    from hipbi_ros.scenario import build, scenario_params
+
+    scen = build(scenario_params(env))
+    sc = [e for e in scen.policy.experts if e.name == "self_collision"][0]
+    assert scen.cost.pairs == tuple(map(tuple, sc.pairs.tolist())) and scen.cost.pairs
+    assert scen.cost.self_margin == pytest.approx(0.01)
+
+
+def test_planar_scenario_cost_has_no_self_collision_pairs():
+    from hipbi_ros.scenario import build, scenario_params
+
+    assert build(scenario_params("box")).cost.pairs is None
+    assert build(scenario_params("maze")).cost.pairs is None
+
+
+def test_default_panda_episode_cost_scores_the_default_pairs(model):
+    from hipbi_ros.bench.panda import PandaEpisodeConfig
+
+    pairs = PandaEpisodeConfig().cost.pairs
+    assert pairs == tuple(map(tuple, model.self_collision_pairs().tolist()))

@@ -43,7 +43,7 @@ import numpy as np
 
 from hipbi_ros.core.exceptions import ConfigError, check_choice, check_range
 from hipbi_ros.core.experts.panda_set import EXPERT_NAMES, panda_experts  # noqa: F401
-from hipbi_ros.core.models.panda import Q_HOME, PandaModel
+from hipbi_ros.core.models.panda import Q_HOME, PandaModel, self_collision_pairs
 from hipbi_ros.core.planners.hipbi import HiPBIConfig, HiPBIPlanner
 from hipbi_ros.core.planners.icem import ICEMConfig
 from hipbi_ros.core.policy import BlendedPolicy
@@ -68,7 +68,8 @@ class PandaEpisodeConfig:
         experts: per-expert overrides, ``{"goal": {"gain": 2.0}, ...}``.
         rmpflow_weights: fixed weights of RMPflow, (8,); None = all ones.
         hipbi: the HiPBI planner (look-ahead 25 x 0.1 s).
-        cost: the planner's task cost (goal distance [1/m], collision steps).
+        cost: the planner's task cost (goal distance [1/m], collision steps, obstacles and
+            the default model's self-collision pairs).
         plan_hz: planning rate [Hz]; latency: delay from a plan's start to its use [s]
             (None = one planning period).
     """
@@ -79,7 +80,8 @@ class PandaEpisodeConfig:
     hipbi: HiPBIConfig = field(default_factory=_default_hipbi)
     cost: TaskCost = field(
         default_factory=lambda: TaskCost(
-            goal_weight=1.0, terminal_weight=2.0, collision_weight=5.0, margin=0.005
+            goal_weight=1.0, terminal_weight=2.0, collision_weight=5.0, margin=0.005,
+            pairs=tuple(map(tuple, self_collision_pairs().tolist())), self_margin=0.01,
         )
     )
     plan_hz: float = 10.0

@@ -4,9 +4,12 @@ A rollout integrates a population of K states for ``horizon`` look-ahead steps o
 split into ``substeps`` integration steps), with the world predicted by the constant-velocity
 model (:meth:`Context.predict`). One vectorised call per integration step serves the whole
 population. The cost is the paper's task cost ``J_C = sum_k c_k`` (goal distance and
-collision), averaged over the horizon, plus a terminal goal term.
+collision), averaged over the horizon, plus a terminal goal term. A step is in collision when a
+robot point comes within ``margin`` of an obstacle or, for a robot with self-collision sphere
+pairs (the Panda), two paired spheres come within ``self_margin`` of each other.
 
-:func:`simulate` and :class:`TaskCost` with :func:`trajectory_clearance` are the reference.
+:func:`simulate` and :class:`TaskCost` with :func:`trajectory_clearance` and
+:func:`pair_clearance` are the reference.
 :class:`PolicyRollout` is the planner's rollout piece for a blended policy: for a Panda served
 by the compiled path it rolls the whole population out in one compiled call
 (:mod:`hipbi_ros.core.fast.rollout`) and offers the compiled clearance, else it runs
@@ -20,7 +23,7 @@ from typing import Callable, NamedTuple, Optional
 
 import numpy as np
 
-from hipbi_ros.core.exceptions import check_range
+from hipbi_ros.core.exceptions import ShapeError, check_range
 from hipbi_ros.core.geometry import max_last, norm_last
 from hipbi_ros.core.models.base import RobotModel
 from hipbi_ros.core.types import Context
@@ -191,6 +194,28 @@ def trajectory_clearance(points: np.ndarray, radii: np.ndarray, fc: Forecast,
     return out
 
 
+def pair_clearance(points: np.ndarray, radii: np.ndarray, pairs) -> np.ndarray:
+    """Smallest clearance ``|p_a - p_b| - r_a - r_b`` over robot sphere pairs at each
+    look-ahead step (the clearance of
+    :class:`~hipbi_ros.core.experts.self_collision.SelfCollisionAvoidance`).
+
+    Args:
+        points: (K, H, P, d) robot points [m]; radii: (P,) [m].
+        pairs: (Q, 2) robot-point index pairs.
+
+    Returns:
+        (K, H) clearance [m] (+inf without pairs), negative where two spheres overlap.
+    """
+    pairs = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
+    K, H = points.shape[:2]
+    if pairs.shape[0] == 0:
+        return np.full((K, H), np.inf)
+    a, b = pairs[:, 0], pairs[:, 1]
+    diff = points[:, :, a] - points[:, :, b]  # (K, H, Q, d)
+    s = np.sqrt(np.einsum("khqd,khqd->khq", diff, diff)) - radii[a] - radii[b]
+    return s.min(axis=-1)
+
+
 @dataclass(frozen=True)
 class TaskCost:
     """The task cost of a rollout (paper, ``J_C``; ``lambda_pi = 0`` by default as in the paper).
@@ -204,6 +229,14 @@ class TaskCost:
         lambda_pi: weight of ``log pi(a | beta, s)`` (HiPBI only; see the planner).
         points: robot points whose clearance counts (None: all), e.g. the Panda's moving
             spheres without the fixed base spheres that rest on the table.
+        pairs: (Q, 2) robot-point index pairs whose self-collision clearance counts, as
+            tuples (the Panda: its self-collision expert's pairs); None: no self-collision
+            term (the planar worlds).
+        self_margin: pair clearance below which a step counts as a collision [m] (used only
+            with ``pairs``). Apart from ``margin``, which is tuned to the obstacles'
+            constant-velocity forecast error; this one covers what the spheres miss of the
+            link meshes (PyBullet reported a link2-hand contact at a sphere clearance of
+            5 mm), so 0.01 m.
     """
 
     goal_weight: float = 1.0
@@ -213,9 +246,24 @@ class TaskCost:
     point: int = 0
     lambda_pi: float = 0.0
     points: Optional[tuple] = None
+    pairs: Optional[tuple] = None
+    self_margin: float = 0.01
 
-    def __call__(self, traj: Trajectory, clearance: Callable = trajectory_clearance
-                 ) -> np.ndarray:
+    def __post_init__(self):
+        check_range("self_margin", self.self_margin)
+        if self.pairs is not None:
+            arr = np.asarray(self.pairs)
+            if arr.size == 0:
+                arr = arr.reshape(0, 2)
+            if arr.ndim != 2 or arr.shape[1] != 2 or arr.dtype.kind not in "iu":
+                raise ShapeError(
+                    f"pairs: expected (Q, 2) integer point indices, got shape {arr.shape} "
+                    f"of {arr.dtype}"
+                )
+            object.__setattr__(self, "pairs", tuple(map(tuple, arr.tolist())))
+
+    def __call__(self, traj: Trajectory, clearance: Callable = trajectory_clearance,
+                 self_clearance: Callable = pair_clearance) -> np.ndarray:
         """Cost of each rollout, (K,).
 
         Args:
@@ -223,12 +271,17 @@ class TaskCost:
             clearance: ``clearance(points, radii, fc, idx) -> (K, H)``, the signature of
                 :func:`trajectory_clearance` (the default, the reference); the planner passes
                 the compiled one of :class:`PolicyRollout`.
+            self_clearance: ``self_clearance(points, radii, pairs) -> (K, H)``, the signature
+                of :func:`pair_clearance` (the default, the reference); used when ``pairs``
+                is set.
         """
         fc = traj.forecast
         dist = np.linalg.norm(traj.points[:, :, self.point] - fc.goals[None], axis=-1)  # (K, H)
-        clear = clearance(traj.points, traj.radii, fc, self.points)
+        hit = clearance(traj.points, traj.radii, fc, self.points) < self.margin
+        if self.pairs is not None:
+            hit = hit | (self_clearance(traj.points, traj.radii, self.pairs) < self.self_margin)
         cost = self.goal_weight * dist.mean(axis=1) + self.terminal_weight * dist[:, -1]
-        cost = cost + self.collision_weight * np.mean(clear < self.margin, axis=1)
+        cost = cost + self.collision_weight * np.mean(hit, axis=1)
         if self.lambda_pi:
             # log pi(a*|beta, s) at the mode = 0.5 log det A - (n/2) log(2 pi).
             cost = cost - self.lambda_pi * 0.5 * traj.logdet.sum(axis=1)
@@ -325,3 +378,10 @@ class PolicyRollout:
         if self._world is not None:
             return self._path.clearance(points, radii, fc, idx)
         return trajectory_clearance(points, radii, fc, idx)
+
+    def self_clearance(self, points: np.ndarray, radii: np.ndarray, pairs) -> np.ndarray:
+        """:func:`pair_clearance`, compiled when the compiled rollout serves the world and
+        the compiled path has it (the Panda's)."""
+        if self._world is not None and hasattr(self._path, "self_clearance"):
+            return self._path.self_clearance(points, radii, pairs)
+        return pair_clearance(points, radii, pairs)

@@ -35,7 +35,8 @@ from hipbi_ros.core.fast import experts as kx
 from hipbi_ros.core.fast.experts import all_pullbacks
 from hipbi_ros.core.fast.fused import panda_step
 from hipbi_ros.core.fast.kinematics import panda_kinematics
-from hipbi_ros.core.fast.rollout import clearance, panda_rollout, panda_rollout_parallel
+from hipbi_ros.core.fast.rollout import (clearance, pair_clearance, panda_rollout,
+                                         panda_rollout_parallel)
 from hipbi_ros.core.types import Kinematics, Pullback
 
 #: Expert class -> kernel kind. Exact classes only: a subclass may change the math.
@@ -436,6 +437,25 @@ class PandaFastPath:
                   fh is not None, 0.0 if fh is None else float(fh), out)
         return out
 
+    def self_clearance(self, points, radii, pairs) -> np.ndarray:
+        """Compiled :func:`~hipbi_ros.core.rollout.pair_clearance` of the sphere pairs
+        ``pairs`` (Q, 2) of ``points`` (K, H, P, 3); returns (K, H) [m]."""
+        from hipbi_ros.core.rollout import pair_clearance as reference
+
+        K, H, P = points.shape[:3]
+        idx = np.asarray(pairs)
+        if idx.size == 0:
+            idx = idx.reshape(0, 2)
+        if (points.shape[-1] != 3 or np.shape(radii) != (P,) or idx.ndim != 2
+                or idx.shape[1] != 2 or idx.dtype.kind not in "iu"
+                or np.any((idx < -P) | (idx >= P))):
+            # the kernel does not check indices or shapes: the reference raises as numpy does
+            return reference(points, radii, pairs)
+        idx = np.ascontiguousarray(idx % P, dtype=np.int64)  # numpy's negative indices
+        out = np.empty((K, H))
+        pair_clearance(_f64(points), _f64(radii), idx, out)
+        return out
+
 
 def _tiny_path() -> PandaFastPath:
     """A 2-point, one-expert-per-kind path with the runtime's argument types (for warm-up)."""
@@ -488,6 +508,7 @@ def warm_up_kernels(parallel: bool = False) -> None:
     world = rollout_world(fc)
     out = path.rollout(q, qd, world, beta[:, None], 2, 0.05, 2, 1e-6, True)
     path.clearance(out[2], path.consts.radii, fc, [1])
+    path.self_clearance(out[2], path.consts.radii, ((0, 1),))
     if parallel:
         path.rollout(np.repeat(q, 2, 0), np.repeat(qd, 2, 0), world,
                      np.repeat(beta[:, None], 2, 0), 2, 0.05, 2, 1e-6, True, threads=2)

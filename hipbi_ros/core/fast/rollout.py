@@ -16,6 +16,8 @@ in the reference.
 :func:`clearance` is :func:`~hipbi_ros.core.rollout.trajectory_clearance` over a subset of
 the robot points, without copying the subset; obstacles certainly farther than the running
 minimum are skipped before their square root (equal to the reference to rounding).
+:func:`pair_clearance` is :func:`~hipbi_ros.core.rollout.pair_clearance` (the self-collision
+term of the task cost) with the same skip.
 """
 
 from __future__ import annotations
@@ -252,4 +254,34 @@ def clearance(points, radii, sel, sph_c, sph_r, box_c, box_h, has_floor, floor_h
                     best = nmin(best, sdf - r)
                 if has_floor:
                     best = nmin(best, x2 - floor_h - r)
+            out[k, t] = best
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def pair_clearance(points, radii, pairs, out):
+    """Smallest clearance ``|p_a - p_b| - r_a - r_b`` over the sphere pairs at each look-ahead
+    step (NaN propagates).
+
+    Args:
+        points: (K, H, P, 3) robot points [m]; radii: (P,) [m].
+        pairs: (Q, 2) point indices in [0, P).
+        out: (K, H) output clearance [m] (+inf without pairs).
+    """
+    K, H = points.shape[0], points.shape[1]
+    Q = pairs.shape[0]
+    for k in range(K):
+        for t in range(H):
+            best = math.inf
+            for i in range(Q):
+                a = pairs[i, 0]
+                b = pairs[i, 1]
+                d0 = points[k, t, a, 0] - points[k, t, b, 0]
+                d1 = points[k, t, a, 1] - points[k, t, b, 1]
+                d2 = points[k, t, a, 2] - points[k, t, b, 2]
+                dsq = d0 * d0 + d1 * d1 + d2 * d2
+                # As in clearance(): skip a pair certainly farther than the current minimum.
+                reach = best + radii[a] + radii[b]
+                if reach > 0.0 and dsq > reach * reach * (1.0 + 1e-9):
+                    continue
+                best = nmin(best, math.sqrt(dsq) - radii[a] - radii[b])
             out[k, t] = best

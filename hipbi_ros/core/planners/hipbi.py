@@ -20,7 +20,7 @@ from hipbi_ros.core.exceptions import ConfigError, check_choice, check_finite, c
 from hipbi_ros.core.planners.distributions import DirichletSchedule
 from hipbi_ros.core.planners.icem import ICEM, ICEMConfig
 from hipbi_ros.core.policy import BlendedPolicy
-from hipbi_ros.core.rollout import PolicyRollout, TaskCost
+from hipbi_ros.core.rollout import PolicyRollout, TaskCost, pair_clearance
 from hipbi_ros.core.types import Context
 
 
@@ -154,7 +154,10 @@ class HiPBIPlanner:
         check_beta(eff.reshape(-1, eff.shape[-1]), eff.shape[-1], N * self.config.segments)
         traj = self.rollout(eff, want_logdet=getattr(self.cost, "lambda_pi", 0.0) != 0)
         if isinstance(self.cost, TaskCost):
-            return self.cost(traj, clearance=self.rollout.clearance)
+            # A rollout piece without a compiled pair clearance scores with the reference.
+            return self.cost(traj, clearance=self.rollout.clearance,
+                             self_clearance=getattr(self.rollout, "self_clearance",
+                                                    pair_clearance))
         return self.cost(traj)
 
     def command(self, q, qd, ctx: Context) -> HiPBIPlan:
