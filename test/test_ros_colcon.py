@@ -18,6 +18,38 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXECUTABLES = ("controller", "planner", "sim_bridge", "recorder")
+#: A line each node logs once it is running.
+STARTED = {"controller": "] [controller]: controller: ", "planner": "] [planner]: planner: ",
+           "sim_bridge": "] [sim_bridge]: sim_bridge: ", "recorder": "recording to"}
+
+
+def _read_until(p, text: str, timeout: float) -> list:
+    """Lines of ``p``'s output up to the first holding ``text`` (fails after ``timeout``)."""
+    import queue
+    import threading
+
+    q = queue.Queue()
+
+    def reader():
+        for line in iter(p.stdout.readline, ""):
+            q.put(line)
+            if text in line:
+                return
+        q.put(None)
+
+    threading.Thread(target=reader, daemon=True).start()
+    lines, t_end = [], time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        try:
+            line = q.get(timeout=0.5)
+        except queue.Empty:
+            continue
+        if line is None:
+            break
+        lines.append(line)
+        if text in line:
+            return lines
+    raise AssertionError(f"no {text!r} within {timeout:g} s: {''.join(lines)[-3000:]}")
 SOURCES = ("package.xml", "setup.py", "setup.cfg", "resource", "hipbi_ros", "sim_bridge",
            "config", "launch")
 
@@ -84,8 +116,11 @@ def test_installed_executable_answers_ros_args(install, exe):
             if exe == "recorder" else ["-p", "scenario:=maze", "-p", "controller.rate:=100.0"])
     p = subprocess.Popen([path, "--ros-args", *good], env=env, stdout=subprocess.PIPE,
                          stderr=subprocess.STDOUT, text=True)
-    time.sleep(2.5)
-    assert p.poll() is None, p.stdout.read()
+    # Up and running: its start-up line (the first start of a fresh install compiles the
+    # numba kernels of the controller and the planner: up to a minute on a loaded machine).
+    lines = _read_until(p, STARTED[exe], timeout=180.0)
+    assert p.poll() is None, "".join(lines)
+    time.sleep(0.5)
     p.send_signal(signal.SIGINT)
     out, _ = p.communicate(timeout=20)
-    assert p.returncode == 0, out
+    assert p.returncode == 0, "".join(lines) + out

@@ -119,6 +119,10 @@ def create_or_exit(name: str, factory: Callable):
         return factory()
     except HipbiError as e:
         refuse(name, " ".join(str(e).split()))
+    except KeyboardInterrupt:  # SIGINT while starting (e.g. compiling kernels): stop cleanly
+        print(f"{name}: interrupted while starting; nothing was published", flush=True)
+        rclpy.try_shutdown()
+        raise SystemExit(0) from None
 
 
 def install_stop_handlers(on_stop: Callable[[], None]) -> None:
@@ -171,5 +175,10 @@ def warm_up_policy(node, policy) -> None:
     if policy.fast_path() is None:
         node.get_logger().info(f"policy: numpy path ({policy.fast_reason or 'asked for'})")
         return
-    seconds = fast.warm_up()
+    from hipbi_ros.core.fast.panda import PandaFastPath
+
+    which = "panda" if isinstance(policy.fast_path(), PandaFastPath) else "planar"
+    node.get_logger().info(f"policy: compiled path; loading its kernels (the first start of "
+                           f"a new install compiles them: up to a minute)")
+    seconds = fast.warm_up(which=which)
     node.get_logger().info(f"policy: compiled path, kernels ready in {seconds:.2f} s")

@@ -54,20 +54,25 @@ def env_enabled() -> bool:
     return os.environ.get(ENV_SWITCH, "1").strip().lower() not in ("0", "false", "no", "off")
 
 
-def warm_up(parallel: bool = False) -> float:
+def warm_up(parallel: bool = False, which: Optional[str] = None) -> float:
     """Compile or load every kernel now, on tiny inputs; returns the seconds it took.
 
     A no-op returning 0.0 when numba is not importable. Nodes call it at start-up.
 
     Args:
         parallel: also the multi-threaded rollout (planners with ``threads > 1``).
+        which: ``"panda"`` or ``"planar"``: only that robot's kernels; None: all.
     """
     if not available():
         return 0.0
     from hipbi_ros.core.fast.panda import warm_up_kernels
     from hipbi_ros.core.fast.planar import warm_up_planar_kernels
 
+    if which not in (None, "panda", "planar"):
+        raise ValueError(f"which: expected None, 'panda' or 'planar', got {which!r}")
     t0 = time.perf_counter()
-    warm_up_kernels(parallel)
-    warm_up_planar_kernels()
+    if which in (None, "panda"):
+        warm_up_kernels(parallel)
+    if which in (None, "planar"):
+        warm_up_planar_kernels()
     return time.perf_counter() - t0
