@@ -40,8 +40,9 @@
       goal_weight: 1.0        # per m of mean end-effector goal distance
       terminal_weight: 2.0    # per m of final goal distance
       collision_weight: 100.0 # per fraction of the look-ahead in collision
-      margin: 0.01            # planned clearance below which a step counts as collision [m]
-                              # (0.02 held the forearm off spheres it could pass)
+      margin: 0.02            # planned clearance below which a step counts as collision [m]
+                              # (moving spheres: 0.01 let 4 of 250 episodes touch a sphere
+                              # on seeds 0-49, 0.02 none; panda_static keeps 0.01)
       self_margin: 0.01       # planned self-collision sphere clearance below which a step
                               # counts as collision [m] (PyBullet saw a link2-hand contact
                               # at a sphere clearance of 5 mm)
