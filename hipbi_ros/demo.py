@@ -170,6 +170,9 @@ def run(scenario: str = "box", seed: int = 0, out: str = "runs/demo",
     command_topic = _command_topic(params_file, overrides)
     frame = os.path.abspath(os.path.join(out, "frame.png"))
     bridge_args = ["-p", f"sim.render_file:={frame}"] if scenario.startswith("panda") else []
+    # The episode starts only once the recorder (with the controller and the planner) takes
+    # the joint states: every state of the episode is in the bag.
+    bridge_args += ["-p", "sim.min_state_subscribers:=3"]
     procs = {}
     t_launch = time.monotonic()
     import threading

@@ -6,8 +6,9 @@ converted to model units) for one tick (planar: one world step per tick), then p
 ``/world/markers`` for RViz at 10 Hz), ``/clock`` if ``sim.publish_clock`` and episode events
 on ``/sim/events`` (``std_msgs/String`` JSON: ``ready``, ``start``, ``collision``,
 ``goal_reached``, ``done`` with the metrics). The episode clock starts once the controller's
-reference and every topic of ``sim.start_after`` have delivered a message; until then the
-state is published and the world held. Without a fresh command (older than 5 ticks) the
+reference and every topic of ``sim.start_after`` have delivered a message and
+``/joint_states`` has ``sim.min_state_subscribers`` subscribers; until then the state is
+published and the world held. Without a fresh command (older than 5 ticks) the
 commanded acceleration is zero.
 """
 
@@ -61,6 +62,7 @@ class SimBridge(Node):
         self.finished = False
         self.waiting = {t for t in p["sim.start_after"] if t}
         self.waiting.add(topics.REFERENCE)
+        self.min_state_subscribers = int(p["sim.min_state_subscribers"])
         self.wait_subs = {}
         self.meter = Meter(1000)
         self.command_age = Meter(1000)
@@ -86,7 +88,8 @@ class SimBridge(Node):
         self.loop.start()
         self.get_logger().info(
             f"sim_bridge: {p['scenario']} seed {self.seed} at {self.rate:g} Hz; waiting for "
-            f"{sorted(self.waiting)}")
+            f"{sorted(self.waiting)} and {self.min_state_subscribers} subscriber(s) of "
+            f"{topics.JOINT_STATES}")
 
     # ------------------------------------------------------------------ inputs
 
@@ -133,7 +136,8 @@ class SimBridge(Node):
     def tick(self) -> None:
         t0 = time.perf_counter()
         sim = self.sim
-        if not self.started and not self.waiting:
+        if (not self.started and not self.waiting
+                and self.state_pub.get_subscription_count() >= self.min_state_subscribers):
             self.started = True
             self.event("start")
         self.take_reference()

@@ -47,6 +47,10 @@ NODE_PARAMETERS = {
         ["/hipbi/temperatures"], "topics that must have delivered a message (besides the "
         "controller's reference) before the episode clock starts; [''] = none."),
     "sim.exit_on_done": NodeParameter(False, "the bridge exits when the episode ends."),
+    "sim.min_state_subscribers": NodeParameter(
+        0, "the episode clock also waits until /joint_states has at least this many "
+        "subscribers (hipbi-demo: 3, controller, planner and recorder, so that the bag holds "
+        "the whole episode).", 0, 1000),
     "sim.render_file": NodeParameter(
         "", "PNG written with a rendered frame when the episode ends ('' = none; Panda)."),
     "sim.frame_id": NodeParameter("world", "frame of the goal, obstacle and marker topics."),
