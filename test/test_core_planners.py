@@ -120,9 +120,10 @@ def test_hipbi_costs_depend_on_the_temperatures():
     assert np.ptp(costs) > 1e-2
 
 
-def test_task_cost_clearance_matches_geometry():
-    """The vectorised clearance of the task cost equals the exact geometry, step by step."""
-    rng = np.random.default_rng(4)
+def _random_planar_rollout(seed: int, K: int, H: int):
+    """A seeded world (3 moving circles, 2 moving boxes) and K point-mass rollouts of H steps
+    under random accelerations: (ctx, Trajectory)."""
+    rng = np.random.default_rng(seed)
     ctx = Context(
         goal=np.array([1.0, 2.0]), goal_velocity=np.array([0.1, 0.0]),
         spheres=Spheres(rng.uniform(-5, 5, (3, 2)), rng.uniform(0.5, 2, 3),
@@ -131,11 +132,17 @@ def test_task_cost_clearance_matches_geometry():
                     rng.uniform(-0.3, 0.3, (2, 2))),
     )
     model = PointMass(a_max=1.0, v_max=2.0, radius=0.5)
-    K, H = 64, 6
     q0 = rng.uniform(-6, 6, (K, 2))
     acc = rng.uniform(-1, 1, (K, H, 2))
     traj = simulate(model, q0, np.zeros((K, 2)), ctx, lambda k, q, qd, c: (acc[:, k], None),
                     H, 1.0)
+    return ctx, traj
+
+
+def test_task_cost_clearance_matches_geometry():
+    """The vectorised clearance of the task cost equals the exact geometry, step by step."""
+    H = 6
+    ctx, traj = _random_planar_rollout(4, 64, H)
     fc = forecast(ctx, H, 1.0)
     clear = trajectory_clearance(traj.points, traj.radii, fc)
     for k in range(H):
@@ -412,20 +419,7 @@ def test_task_cost_rejects_pairs_that_are_not_index_pairs():
 def test_planar_task_cost_is_unchanged_by_the_self_collision_term():
     """Seeded point-mass rollouts cost what they cost before the self-collision term (the
     values of the cost without ``pairs``, recorded from that code)."""
-    rng = np.random.default_rng(11)
-    ctx = Context(
-        goal=np.array([1.0, 2.0]), goal_velocity=np.array([0.1, 0.0]),
-        spheres=Spheres(rng.uniform(-5, 5, (3, 2)), rng.uniform(0.5, 2, 3),
-                        rng.uniform(-0.3, 0.3, (3, 2))),
-        boxes=Boxes(rng.uniform(-5, 5, (2, 2)), rng.uniform(0.5, 2, (2, 2)),
-                    rng.uniform(-0.3, 0.3, (2, 2))),
-    )
-    model = PointMass(a_max=1.0, v_max=2.0, radius=0.5)
-    K, H = 16, 6
-    q0 = rng.uniform(-6, 6, (K, 2))
-    acc = rng.uniform(-1, 1, (K, H, 2))
-    traj = simulate(model, q0, np.zeros((K, 2)), ctx, lambda k, q, qd, c: (acc[:, k], None),
-                    H, 1.0)
+    _, traj = _random_planar_rollout(11, 16, 6)
     cost = TaskCost(goal_weight=0.5, terminal_weight=2.0, collision_weight=100.0, margin=0.3)
     assert cost.pairs is None
     before = [93.21135470059042, 35.42501541966875, 33.61527026668634, 26.43829830416177,
