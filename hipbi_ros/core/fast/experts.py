@@ -95,14 +95,36 @@ def barrier_gaussian(s, sd, jdq, fp):
 
 @njit(cache=True, fastmath=False, error_model="numpy")
 def add_row(A, b, k, js, lam, lr, ljs):
-    """``A[k] += js^T lam js``, ``b[k] += lr js`` for one 1-D task row ``js`` (7,)
-    (``ljs`` (7,): scratch)."""
+    """``A[k] += js^T lam js`` (lower triangle only: :func:`mirror_lower` completes it) and
+    ``b[k] += lr js`` for one 1-D task row ``js`` (7,) (``ljs`` (7,): scratch).
+
+    A point's Jacobian has exact zero columns for the joints that do not move it (a point on
+    link 3 has four), so the row's products stop at its last non-zero column: the terms
+    skipped are exact zeros. With a non-finite factor every term is kept, so that NaN
+    reaches the same entries as in the reference.
+    """
+    nz = NQ
+    chk = lam + lr
     for j in range(NQ):
+        chk += js[j]
+    if math.isfinite(chk):
+        while nz > 0 and js[nz - 1] == 0.0:
+            nz -= 1
+    for j in range(nz):
         ljs[j] = lam * js[j]  # the reference's ``Lambda J``
-    for i in range(NQ):
-        for j in range(NQ):
+    for i in range(nz):
+        for j in range(i + 1):
             A[k, i, j] += js[i] * ljs[j]
         b[k, i] += lr * js[i]
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def mirror_lower(A):
+    """Copy the lower triangle of each ``A[k]`` (K, n, n) to its upper triangle."""
+    for k in range(A.shape[0]):
+        for i in range(1, NQ):
+            for j in range(i):
+                A[k, j, i] = A[k, i, j]
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
@@ -131,11 +153,12 @@ def goal_pullback(fp, point, pts, pv, jac, acc, goal, goal_vel, A, b, ws):
             mu = -gain * (e[d] / h) - damping * (pv[k, point, d] - goal_vel[d])
             wr[d] = w * (mu - acc[k, point, d])
         for i in range(NQ):
-            for j in range(NQ):
+            for j in range(i + 1):
                 v = 0.0
                 for d in range(3):
                     v += jac[k, point, d, i] * (w * jac[k, point, d, j])
                 A[k, i, j] = v
+                A[k, j, i] = v
             v = 0.0
             for d in range(3):
                 v += wr[d] * jac[k, point, d, i]
@@ -346,6 +369,8 @@ def pullbacks_ws(kinds, fpar, vpar, span, idx, pts, pv, jac, acc, q, qd, radii, 
                 floor_pullback(fpar[e], sel, pts, pv, jac, acc, radii, floor_h, Ae, be, ws)
         elif kind == SELF_COLLISION:
             self_collision_pullback(fpar[e], sel, pts, pv, jac, acc, radii, Ae, be, ws)
+        if kind == SPHERES or kind == BOXES or kind == FLOOR or kind == SELF_COLLISION:
+            mirror_lower(Ae)  # their rows filled the lower triangle (add_row)
         elif kind == JOINT_LIMITS:
             joint_limits_pullback(fpar[e], vpar[e, 0], vpar[e, 1], q, qd, Ae, be)
         elif kind == DAMPING:
