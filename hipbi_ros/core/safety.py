@@ -101,13 +101,29 @@ class CommandLimiter:
 
     Args:
         limits: the hard limits; margin: share of each limit kept in reserve.
+        fast: use the compiled port (:mod:`hipbi_ros.core.fast.limiter`, equal to this numpy
+            code to the bit): None = when numba imports and ``HIPBI_FAST`` does not say 0;
+            False = always numpy.
     """
 
     limits: Limits
     margin: float = 0.0
+    fast: Optional[bool] = None
 
     def __post_init__(self):
         self.lim = self.limits.shrunk(self.margin)
+        self._kernel = None
+        if self.fast is not False:
+            from hipbi_ros.core import fast as fast_pkg
+
+            if fast_pkg.available() and (self.fast or fast_pkg.env_enabled()):
+                from hipbi_ros.core.fast.limiter import limit_into
+
+                lim, hard = self.lim, self.limits
+                self._kernel = limit_into
+                self._consts = tuple(np.ascontiguousarray(v, dtype=float) for v in (
+                    lim.q_min, lim.q_max, lim.v_max, lim.a_max, lim.j_max, hard.v_max,
+                    hard.a_max))
 
     def limit(self, q, qd, a_prev, a_req, dt: float) -> np.ndarray:
         """Limited acceleration for one control period.
@@ -126,6 +142,17 @@ class CommandLimiter:
             Only the hard velocity limit and the position limits override the jerk limit
             (safety first).
         """
+        if self._kernel is not None:
+            n = self.lim.a_max.shape[0]
+            args = tuple(np.ascontiguousarray(x, dtype=float) for x in (q, qd, a_prev, a_req))
+            if all(x.shape == (n,) for x in args):
+                out = np.empty(n)
+                self._kernel(*args, float(dt), *self._consts, out)
+                return out
+        return self.limit_reference(q, qd, a_prev, a_req, dt)
+
+    def limit_reference(self, q, qd, a_prev, a_req, dt: float) -> np.ndarray:
+        """:meth:`limit` in numpy (the reference of the compiled port)."""
         lim = self.lim
         q, qd, a_prev, a_req = (np.asarray(x, dtype=float) for x in (q, qd, a_prev, a_req))
         if q.shape != lim.a_max.shape or a_req.shape != q.shape:

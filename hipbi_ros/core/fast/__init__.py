@@ -71,6 +71,9 @@ def warm_up(parallel: bool = False, which: Optional[str] = None) -> float:
     if which not in (None, "panda", "planar"):
         raise ValueError(f"which: expected None, 'panda' or 'planar', got {which!r}")
     t0 = time.perf_counter()
+    from hipbi_ros.core.fast.limiter import warm_up_limiter
+
+    warm_up_limiter()  # every controller's command limiter
     if which in (None, "panda"):
         warm_up_kernels(parallel)
     if which in (None, "planar"):
