@@ -204,3 +204,13 @@ def test_dirichlet_schedule_fit_stays_positive_and_warm_start_caps_precision():
     assert np.all(d.alpha.sum(axis=1) > 100.0)
     d.warm_start()
     np.testing.assert_allclose(d.alpha.sum(axis=1), 0.5 * 8.0 + 0.5 * 3.0, rtol=1e-12)
+
+
+def test_trigamma_is_polygamma_one_to_the_bit():
+    from scipy.special import polygamma
+
+    from hipbi_ros.core.dirichlet import trigamma
+
+    x = np.random.default_rng(0).uniform(1e-6, 300.0, 2000)
+    np.testing.assert_array_equal(trigamma(x), polygamma(1, x))
+    assert trigamma(2.5) == polygamma(1, 2.5)

@@ -25,7 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import digamma, polygamma
+from scipy.special import digamma, zeta
 
 from hipbi_ros.core.exceptions import ConcentrationError, ShapeError, SimplexError
 
@@ -68,6 +68,12 @@ def sample(alpha, size: int, rng: np.random.Generator, eps: float = 1e-12) -> np
     return g / g.sum(axis=1, keepdims=True)
 
 
+def trigamma(x):
+    """``Psi'(x)`` = ``polygamma(1, x)`` = ``zeta(2, x)`` (scipy's own identity, to the bit),
+    called as the ufunc: ``polygamma``'s Python wrapper costs ~5 us per call."""
+    return zeta(2.0, x)
+
+
 def inv_digamma(y: np.ndarray, iters: int = 5) -> np.ndarray:
     """Inverse of the digamma function by Newton's method (Minka 2000, Appendix C)."""
     y = np.asarray(y, dtype=float)
@@ -76,7 +82,7 @@ def inv_digamma(y: np.ndarray, iters: int = 5) -> np.ndarray:
     x[big] = np.exp(y[big]) + 0.5
     x[~big] = -1.0 / (y[~big] + 0.5772156649015329)
     for _ in range(iters):
-        x = x - (digamma(x) - y) / polygamma(1, x)
+        x = x - (digamma(x) - y) / trigamma(x)
         x = np.maximum(x, 1e-12)
     return x
 
@@ -171,7 +177,7 @@ def fit(
         # Precision: a few generalised Newton steps with m held.
         for _ in range(10):
             g = digamma(s) - np.sum(m * digamma(s * m)) + np.sum(m * logp)
-            h = polygamma(1, s) - np.sum(m**2 * polygamma(1, s * m))
+            h = trigamma(s) - np.sum(m**2 * trigamma(s * m))
             if not (np.isfinite(g) and np.isfinite(h)) or h >= 0:
                 break
             inv = 1.0 / s + g / (s * s * h)
