@@ -41,7 +41,7 @@ import time
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
@@ -57,6 +57,7 @@ from hipbi_ros.nodes.lifecycle import (
     create_or_exit,
     init_or_exit,
     install_stop_handlers,
+    make_executor,
     warm_up_policy,
 )
 from hipbi_ros.nodes.params import ScenarioParameters, floor_height, safety_config, time_scale
@@ -303,7 +304,7 @@ def main(args=None):
     init_or_exit("controller", args, signal_handler_options=SignalHandlerOptions.NO)
     node = create_or_exit("controller", Controller)
     install_stop_handlers(node.request_stop)
-    executor = SingleThreadedExecutor()
+    executor = make_executor(node.params["controller.executor"])
     executor.add_node(node)
     grace = float(node.params["controller.stop_timeout"]) + 1.0
     try:
@@ -317,6 +318,7 @@ def main(args=None):
         if not node.stopped.is_set():
             node.finish_stop()
         time.sleep(0.05)  # let DDS hand the final command to the transport
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
 

@@ -147,6 +147,21 @@ def shutting_down(timeout: float = 0.5) -> bool:
     return True
 
 
+def make_executor(kind: str):
+    """An rclpy executor: ``events`` (``rclpy.experimental.EventsExecutor``, which dispatches
+    from C++ and skips the Python wait-set rebuild of every ``spin_once``) or ``single``
+    (``SingleThreadedExecutor``)."""
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    if kind == "single":
+        from rclpy.executors import SingleThreadedExecutor
+
+        return SingleThreadedExecutor()
+    raise ValueError(f"executor: {kind!r} is not one of 'events', 'single'")
+
+
 def spin_node(name: str, factory: Callable, args=None) -> None:
     """The ``main()`` of a node that rclpy's own SIGINT / SIGTERM handler may stop at once
     (planner, sim_bridge): init (one-line refusal on bad parameters), spin, clean shutdown.

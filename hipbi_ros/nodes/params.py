@@ -59,6 +59,10 @@ NODE_PARAMETERS = {
     "controller.tick_on_state": NodeParameter(
         True, "tick at once on every fresh joint state (then on at controller.rate from it), "
         "so a state's command goes out without waiting for the next period."),
+    "controller.executor": NodeParameter(
+        "events", "rclpy executor of the controller's message callbacks: 'events' (rclpy's "
+        "EventsExecutor, callbacks dispatched from C++: far less per-message overhead) or "
+        "'single' (SingleThreadedExecutor).", choices=("events", "single")),
     "controller.command_mode": NodeParameter(
         "velocity", "what the command topic carries: integrated joint velocities or "
         "positions (ros2_control forward_velocity/position controller).",
