@@ -8,6 +8,8 @@ the schedule.
 import threading
 import time
 
+import numpy as np
+
 from hipbi_ros.nodes.timing import DeadlineLoop
 
 PERIOD = 0.05
@@ -62,5 +64,93 @@ def test_kick_early_in_the_period_adds_no_tick():
         _wait_ticks(ticks, n + 1)
         assert ticks[n] - ticks[n - 1] > 0.5 * PERIOD, "an early kick added a tick"
         assert loop.kicks == 0
+    finally:
+        loop.stop()
+
+
+def test_inline_kick_ticks_in_the_caller_and_rephases_the_loop():
+    loop, ticks, ready = _loop()
+    threads = []
+    fn = loop.fn
+
+    def record():
+        threads.append(threading.current_thread().name)
+        fn()
+
+    loop.fn = record
+    loop.start()
+    try:
+        assert ready.wait(5.0)
+        _wait_ticks(ticks, 2)
+        # Early (right after a tick): deferred, no tick added.
+        assert not loop.tick_inline()
+        assert loop.inline_ticks == 0
+        time.sleep(max(0.0, ticks[-1] + 0.6 * PERIOD - time.monotonic()))
+        n = len(ticks)
+        assert loop.tick_inline()
+        assert len(ticks) == n + 1 and threads[-1] == threading.current_thread().name
+        assert loop.inline_ticks == 1 and loop.kicks == 1
+        _wait_ticks(ticks, n + 2)
+        # The loop thread's next tick is 1 + STATE_SLACK periods after the inline one.
+        wait = (1.0 + DeadlineLoop.STATE_SLACK) * PERIOD
+        assert abs((ticks[n + 1] - ticks[n]) - wait) < 0.2 * PERIOD
+        assert threads[-1] == "test-loop"
+    finally:
+        loop.stop()
+
+
+def test_inline_kicks_never_double_tick():
+    loop, ticks, ready = _loop()
+    loop.start()
+    try:
+        assert ready.wait(5.0)
+        t_end = time.monotonic() + 20 * PERIOD
+        while time.monotonic() < t_end:  # a state stream faster than the loop
+            loop.tick_inline()
+            time.sleep(0.05 * PERIOD)
+        gaps = np.diff(ticks)
+        assert gaps.min() >= 0.45 * PERIOD, f"two ticks {gaps.min():.4f} s apart"
+        assert loop.inline_ticks > 0
+    finally:
+        loop.stop()
+
+
+def test_a_state_stream_at_the_rate_drives_the_ticks():
+    """States every period, a little late or early: every state ticks inline, the loop
+    itself does not add ticks in between (the rate is the stream's)."""
+    loop, ticks, ready = _loop()
+    loop.start()
+    try:
+        assert ready.wait(5.0)
+        rng = np.random.default_rng(0)
+        t0 = time.monotonic() + PERIOD
+        for k in range(30):
+            t = t0 + k * PERIOD + rng.uniform(-0.1, 0.15) * PERIOD
+            time.sleep(max(0.0, t - time.monotonic()))
+            loop.tick_inline()
+        n_inline = loop.inline_ticks
+        assert n_inline >= 28, f"only {n_inline} of 30 states ticked inline"
+        t_end = time.monotonic()
+        in_stream = [t for t in ticks if t0 - 0.2 * PERIOD <= t <= t_end]
+        assert len(in_stream) <= 31, f"{len(in_stream)} ticks for 30 states"
+    finally:
+        loop.stop()
+
+
+def test_a_slower_state_stream_keeps_the_loop_rate():
+    """States every second period (a 100 Hz bridge under a 200 Hz controller): each state
+    ticks inline and the loop ticks in between, so the rate stays ``rate``."""
+    loop, ticks, ready = _loop()
+    loop.start()
+    try:
+        assert ready.wait(5.0)
+        t0 = time.monotonic() + PERIOD
+        for k in range(12):
+            time.sleep(max(0.0, t0 + 2 * k * PERIOD - time.monotonic()))
+            loop.tick_inline()
+        t_end = time.monotonic()
+        n = len([t for t in ticks if t0 + 2 * PERIOD <= t <= t_end])
+        assert 19 <= n <= 23, f"{n} ticks in 22 periods"
+        assert loop.inline_ticks >= 9
     finally:
         loop.stop()

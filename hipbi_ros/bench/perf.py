@@ -369,6 +369,12 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
             elif delay < -period:
                 deadline = time.monotonic()
 
+    # The measuring side dispatches from C++ too, so that its own queueing stays out of the
+    # latency it measures (the controller runs with its default executor).
+    from hipbi_ros.nodes.lifecycle import make_executor
+
+    executor = make_executor("events")
+    executor.add_node(node)
     pub_thread = threading.Thread(target=publish_loop, daemon=True)
     pub_thread.start()
     out: dict = {"scenario": scenario, "rate_hz_target": rate,
@@ -377,7 +383,7 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
     try:
         t_wait = time.monotonic()
         while not references and time.monotonic() - t_wait < 60.0:
-            rclpy.spin_once(node, timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.05)
             if any(p.poll() is not None for p in procs.values()):
                 break
         if not references:
@@ -387,13 +393,13 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
         out["discovery_s"] = round(time.monotonic() - t_wait, 2)
         t_settle = time.monotonic()
         while time.monotonic() - t_settle < 2.0:  # let the planner's first cycles land
-            rclpy.spin_once(node, timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.05)
         references.clear()
         first_seq = seq_box[0]
         recording.set()
         t0 = time.monotonic()
         while time.monotonic() - t0 < duration:
-            rclpy.spin_once(node, timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.05)
         recording.clear()
         last_seq = seq_box[0]
         for name, p in procs.items():
@@ -404,6 +410,7 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
         codes = _stop(procs)
         for log in logs:
             log.close()
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
     out["exit_codes"] = codes

@@ -1,10 +1,9 @@
 """Controller node (fast loop): the blended RMP action at a fixed rate, behind the fail-safe rules.
 
 At every tick (``controller.rate``, absolute-deadline pacing; with ``controller.tick_on_state``
-also at once on each fresh joint state, the schedule re-phased to it) it takes the latest joint
-state,
-the world predicted to now and the latest temperatures, and asks
-:class:`~hipbi_ros.core.safety.Supervisor` for the command: the blended action
+also at once on each fresh joint state, inside the state's callback, the schedule re-phased to
+it) it takes the latest joint state, the world predicted to now and the latest temperatures,
+and asks :class:`~hipbi_ros.core.safety.Supervisor` for the command: the blended action
 ``a = policy.action(q, qd, ctx, beta)`` (paper Eq. 1) in NORMAL mode, with fallback
 temperatures (the last good ones decaying to ``rmpflow.weights``) in DEGRADED mode, a smooth
 jerk-limited brake in BRAKING / STOPPING mode (or when the policy fails or returns non-finite
@@ -104,7 +103,7 @@ class Controller(Node):
         self.loop = DeadlineLoop(p["controller.rate"], self.tick, "controller", log_errors(self),
                                  alive=self.context.ok)
         if p["controller.tick_on_state"]:
-            self.inputs.on_state = self.loop.kick
+            self.inputs.on_state = self.loop.tick_inline
         self.loop.start()
         self.get_logger().info(
             f"controller: {p['scenario']} at {p['controller.rate']:g} Hz, "
@@ -141,8 +140,8 @@ class Controller(Node):
                 self.inputs.time_scale = self.ts
                 self.inputs.limits = self.limits
                 self.inputs.config = self.safety
-                self.inputs.on_state = (self.loop.kick if self.params["controller.tick_on_state"]
-                                        else None)
+                self.inputs.on_state = (self.loop.tick_inline
+                                        if self.params["controller.tick_on_state"] else None)
 
     # ------------------------------------------------------------------ inputs
 

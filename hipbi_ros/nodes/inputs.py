@@ -71,7 +71,7 @@ class WorldInputs:
         self._cache_key, self._cache = None, None
         sub = node.create_subscription
         self._subs = [
-            sub(JointState, topics.JOINT_STATES, self.joint_state_callback, qos.STREAM_SUB,
+            sub(JointState, topics.JOINT_STATES, self.joint_state_callback, qos.STATE_SUB,
                 event_callbacks=qos.event_callbacks(node, topics.JOINT_STATES)),
             sub(PointCloud2, topics.GOAL, self.goal_callback, qos.WORLD_SUB,
                 event_callbacks=qos.event_callbacks(node, topics.GOAL)),

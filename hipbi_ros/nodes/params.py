@@ -57,8 +57,10 @@ NODE_PARAMETERS = {
     "controller.rate": NodeParameter(500.0, "controller tick rate [Hz] (Panda FCI: 1000).",
                                      1.0, 5000.0),
     "controller.tick_on_state": NodeParameter(
-        True, "tick at once on every fresh joint state (then on at controller.rate from it), "
-        "so a state's command goes out without waiting for the next period."),
+        True, "tick at once on every fresh joint state, inside its callback (then on at "
+        "controller.rate from it), so a state's command goes out without waiting for the next "
+        "period or a thread hand-over; a state under half a period after a tick waits for the "
+        "next one."),
     "controller.executor": NodeParameter(
         "events", "rclpy executor of the controller's message callbacks: 'events' (rclpy's "
         "EventsExecutor, callbacks dispatched from C++: far less per-message overhead) or "

@@ -25,6 +25,10 @@ def _profile(depth: int, reliable: bool, latched: bool = False) -> QoSProfile:
 # Fast streams (joint states, commands at the controller rate): no stall may drop a sample.
 STREAM_PUB = _profile(100, reliable=True)
 STREAM_SUB = _profile(100, reliable=False)
+# The controller's and planner's joint-state input: only the newest state matters (as
+# ros2_control's realtime buffer). A deeper queue would hand a busy controller states that
+# are already old, one after the other, and its latency would grow with the queue.
+STATE_SUB = _profile(1, reliable=False)
 # World snapshots (goal, obstacles): only the newest matters.
 WORLD_PUB = _profile(10, reliable=True)
 WORLD_SUB = _profile(10, reliable=False)

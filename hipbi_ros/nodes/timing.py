@@ -21,10 +21,18 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 class DeadlineLoop:
     """Call ``fn()`` at ``rate`` [Hz] from a daemon thread, paced by absolute deadlines.
 
+    Kicks (:meth:`kick`, :meth:`tick_inline`) tick at once and re-phase the schedule. When the
+    inline kicks come about once a period (a joint-state stream at the loop's rate), the loop
+    waits ``1 + STATE_SLACK`` periods after each, so that it ticks on its own only for late
+    states; a slower stream leaves the loop at ``rate`` between states.
+
     ``catch_up``: a tick up to one period late is followed at once by the next (the average
     rate holds); False: any late tick restarts the schedule (a slow planning cycle delays the
     next one). ``alive``: the loop ends when it returns False (ROS context shut down).
     """
+
+    #: Extra share of a period the loop waits after an inline tick before ticking by itself.
+    STATE_SLACK = 0.5
 
     def __init__(self, rate: float, fn: Callable[[], None], name: str = "loop",
                  on_error: Callable[[BaseException], None] = None,
@@ -39,6 +47,15 @@ class DeadlineLoop:
         self._stop = threading.Event()
         self._kick = threading.Event()
         self.kicks = 0
+        self.inline_ticks = 0
+        # One tick at a time (loop thread or an inline kick); the start of the last one.
+        self._tick_lock = threading.Lock()
+        self._last_start = -float("inf")
+        self._rephased = False
+        self._last_inline = False
+        self._early = None
+        self._last_call = None  # time of the last tick_inline call
+        self._stream = None  # smoothed period of the tick_inline calls [s]
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
     def start(self) -> None:
@@ -46,6 +63,7 @@ class DeadlineLoop:
 
     def stop(self, timeout: float = 1.0) -> None:
         self._stop.set()
+        self._kick.set()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout)
 
@@ -61,46 +79,114 @@ class DeadlineLoop:
         """
         self._kick.set()
 
+    def tick_inline(self) -> bool:
+        """:meth:`kick`, with the tick run in the calling thread (the joint-state callback):
+        no hand-over to the loop thread before the command goes out. Same rule: a kick less
+        than half a period after the last tick is deferred to the next deadline (returns
+        False, and the loop's next tick moves to ``1 + STATE_SLACK`` periods after this
+        call); otherwise ticks now, re-phases the loop's schedule to it and returns True.
+        A tick already running in the loop thread makes this one wait for it first."""
+        if self._stop.is_set() or not self.alive():
+            return False
+        with self._tick_lock:
+            started = time.monotonic()
+            if self._last_call is not None:  # the stream's period (smoothed)
+                gap = started - self._last_call
+                self._stream = gap if self._stream is None else 0.8 * self._stream + 0.2 * gap
+            self._last_call = started
+            if started - self._last_start < 0.5 * self.period:
+                if not self._locked():
+                    return False  # a slower stream: the loop keeps its own schedule
+                # Early: this state waits for the loop's tick, which moves to 1 + STATE_SLACK
+                # periods after it, so that the next state (one period on) ticks inline: a
+                # stream at the loop's rate locks the ticks to itself.
+                self._early = started
+                self._kick.set()
+                return False
+            self._call(started)
+            self._last_inline = True
+            self.kicks += 1
+            self.inline_ticks += 1
+            self._rephased = True
+        self._kick.set()  # wake the loop thread: its next deadline is one period from here
+        return True
+
+    def _call(self, started: float) -> None:
+        """``fn()`` (with ``_tick_lock`` held), errors counted and reported."""
+        self._last_start = started
+        try:
+            self.fn()
+        except Exception as e:  # noqa: BLE001 - a bad tick must not kill the loop
+            if not self.alive():
+                return  # shut down mid-tick (publish on an invalid context): just stop
+            self.errors += 1
+            if self.on_error is not None:
+                self.on_error(e)
+            else:
+                traceback.print_exc()
+
     def _run(self) -> None:
         deadline = time.monotonic()
         while not self._stop.is_set():
             if not self.alive():  # the ROS context is shut down: nothing may publish now
                 break
-            started = time.monotonic()
-            try:
-                self.fn()
-            except Exception as e:  # noqa: BLE001 - a bad tick must not kill the loop
-                if not self.alive():
-                    break  # shut down mid-tick (publish on an invalid context): just stop
-                self.errors += 1
-                if self.on_error is not None:
-                    self.on_error(e)
-                else:
-                    traceback.print_exc()
-            deadline += self.period
+            with self._tick_lock:
+                started = time.monotonic()
+                if started - self._last_start >= 0.5 * self.period:
+                    self._call(started)
+                    self._last_inline = False
+                    deadline += self.period
+                else:  # an inline tick came just before this deadline: it was this tick
+                    deadline = self._inline_deadline()
             delay = deadline - time.monotonic()
             if delay > 0:
-                if self._wait_kick(deadline, started):
-                    deadline = time.monotonic()
+                kicked = self._wait_kick(deadline)
+                if kicked is not None:
+                    deadline = kicked
             elif delay < -self.period or not self.catch_up:
                 # Late: restart the schedule from now rather than burst to catch up (with
                 # catch_up, up to one period of lateness is made up to hold the rate).
                 self.overruns += delay < -self.period
                 deadline = time.monotonic()
 
+    def _inline_deadline(self) -> float:
+        """The loop's next tick after an inline one: ``1 + STATE_SLACK`` periods later, so
+        that a state stream at about the loop's rate drives the ticks (a state a little late
+        still ticks, instead of the loop ticking first and deferring the state a period)."""
+        slack = self.STATE_SLACK if self._locked() else 0.0
+        return self._last_start + self.period * (1.0 + slack)
 
-    def _wait_kick(self, deadline: float, started: float) -> bool:
-        """Sleep until ``deadline``; True if a kick came at least half a period after the
-        last tick started (tick now). An earlier kick keeps the schedule (the state waits at
-        most one period), so that kicks never add ticks beyond about ``rate``."""
+    def _locked(self) -> bool:
+        """The inline kicks come about once a period or faster (a state stream at the loop's
+        rate): the loop then only fills in for late states. A slower stream (a 100 Hz bridge
+        under a 200 Hz controller) leaves the loop on its own schedule between states."""
+        return self._stream is not None and self._stream < 1.25 * self.period
+
+    def _wait_kick(self, deadline: float):
+        """Sleep until ``deadline``. Returns None at the deadline (tick then); the time to
+        tick at after a kick that came at least half a period after the last tick (now); or,
+        after an inline tick, the time one period after it (re-phased, no tick now). An
+        earlier kick keeps the schedule (the state waits at most one period), so that kicks
+        never add ticks beyond about ``rate``."""
         while True:
             delay = deadline - time.monotonic()
             if delay <= 0 or not self._kick.wait(delay):
-                return False
+                return None
             self._kick.clear()
-            if time.monotonic() - started >= 0.5 * self.period:
+            if self._stop.is_set():
+                return time.monotonic()
+            if self._rephased:
+                self._rephased = False
+                deadline = self._inline_deadline()
+                continue
+            early, self._early = self._early, None
+            if early is not None:
+                deadline = early + self.period * (1.0 + self.STATE_SLACK)
+                continue
+            now = time.monotonic()
+            if now - self._last_start >= 0.5 * self.period:
                 self.kicks += 1
-                return True
+                return now
 
 
 class Meter:
