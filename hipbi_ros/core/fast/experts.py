@@ -86,7 +86,9 @@ def barrier_gaussian(s, sd, jdq, fp):
     x = s / r_w
     bw = nmax(0.0, 1.0 - x) ** 2 / nmax(x, S_EPS)
     v = nmin(sd, 0.0)
-    gate = gate_eps + 1.0 - math.exp(-(v * v) / (2.0 * sigma_v * sigma_v))
+    # exp(-0 / c) is 1 (c > 0; a NaN or zero sigma_v takes the full expression, as numpy).
+    gate = gate_eps + 1.0 - (1.0 if v == 0.0 and sigma_v != 0.0 and sigma_v == sigma_v
+                             else math.exp(-(v * v) / (2.0 * sigma_v * sigma_v)))
     lam = nmin(weight * bw * gate, max_metric)
     closeness = nmax(s / length, 0.1)
     mu = gain * math.exp(-s / length) - damping * nmin(sd, 0.0) / closeness
@@ -180,7 +182,14 @@ def spheres_pullback(fp, points, pts, pv, jac, acc, radii, centers, sph_r, sph_v
                 d0 = pts[k, p, 0] - centers[m, 0]
                 d1 = pts[k, p, 1] - centers[m, 1]
                 d2 = pts[k, p, 2] - centers[m, 2]
-                dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+                dsq = d0 * d0 + d1 * d1 + d2 * d2
+                # Out of reach by the squared distance first (no square root): a row skipped
+                # here but kept by the reference sits within rounding of r_w, where its metric
+                # is ~(1 - s / r_w)^2 ~ 1e-32.
+                reach = r_w + sph_r[m] + radii[p]
+                if reach > 0.0 and dsq > reach * reach * (1.0 + 1e-12):
+                    continue
+                dist = math.sqrt(dsq)
                 s = dist - sph_r[m] - radii[p]
                 if s >= r_w:
                     continue
@@ -216,6 +225,10 @@ def boxes_pullback(fp, points, pts, pv, jac, acc, radii, centers, half, box_v, A
                     rel[d] = pts[k, p, d] - centers[m, d]
                     u[d] = abs(rel[d]) - half[m, d]
                     out[d] = nmax(u[d], 0.0)
+                # Outside the box the distance is at least its largest component: a box
+                # farther than r_w that way is skipped before the square root.
+                if nmax(nmax(out[0], out[1]), out[2]) - radii[p] > r_w * (1.0 + 1e-12):
+                    continue
                 out_norm = math.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2])
                 umax = nmax(nmax(u[0], u[1]), u[2])
                 s = (umax if umax < 0 else out_norm) - radii[p]
