@@ -137,6 +137,24 @@ def test_blended_action_and_logdet_equal_the_reference(model, experts, K):
                                **TOL)
 
 
+def test_tick_actions_are_fresh_arrays_across_calls_and_batch_sizes(model, experts):
+    """The tick entry point keeps its work arrays between calls: what it returned before
+    must not change, whatever batch size comes next."""
+    q, qd = _states(model, 3, 7)
+    rng = np.random.default_rng(2)
+    ctx = _context(model, q, rng)
+    pf, pr = _policies(model, experts)
+    w = np.full(8, 1.0 / 8)
+    first = pf.action(q[:1], qd[:1], ctx, w)
+    kept = first.copy()
+    both = pf.action(q, qd, ctx, w)
+    again = pf.action(q[1:2], qd[1:2], ctx, w)
+    np.testing.assert_array_equal(first, kept)
+    assert not np.shares_memory(first, again)
+    np.testing.assert_allclose(both, pr.action(q, qd, ctx, w), **TOL)
+    np.testing.assert_allclose(again, both[1:2], rtol=0, atol=0)
+
+
 def test_no_obstacles_no_floor_and_an_all_zero_temperature_row(model, experts):
     q, qd = _states(model, 8, 2)
     ctx = Context(np.array([0.5, 0.0, 0.5]))

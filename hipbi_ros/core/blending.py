@@ -36,6 +36,17 @@ def check_beta(beta, num_experts: int, batch: int, name: str = "beta") -> np.nda
         name: parameter name for the messages.
     """
     beta = np.asarray(beta, dtype=float)
+    E = num_experts
+    if beta.shape == (E,) or (beta.ndim == 2 and beta.shape[1] == E
+                              and beta.shape[0] in (1, batch)):
+        # The valid shapes, checked without building a broadcast view first (the
+        # controller checks its temperatures at every tick).
+        check_finite(name, beta)
+        if (beta < 0).any():
+            raise ShapeError(f"{name}: temperatures must be >= 0, got min {beta.min():.3g}")
+        if beta.ndim == 1:
+            beta = beta[None]
+        return beta if beta.shape[0] == batch else np.broadcast_to(beta, (batch, E))
     if beta.ndim == 1:
         beta = np.broadcast_to(beta, (batch, beta.shape[0]))
     if beta.ndim != 2 or beta.shape[1] != num_experts or beta.shape[0] not in (1, batch):

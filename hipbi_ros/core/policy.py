@@ -193,8 +193,13 @@ class BlendedPolicy:
         path = self.fast_path()
         if path is not None:
             beta_k = check_beta(beta, self.num_experts, q.shape[0])
-            out = path.step(q, qd, ctx, beta_k, self.ridge)
-            if out is not None:
-                return out[0]
+            if hasattr(path, "action"):  # the Panda's lean tick entry point
+                a = path.action(q, qd, ctx, beta_k, self.ridge)
+                if a is not None:
+                    return a
+            else:
+                out = path.step(q, qd, ctx, beta_k, self.ridge)
+                if out is not None:
+                    return out[0]
         a = blend(self.pullbacks(q, qd, ctx), beta, self.ridge)
         return self.model.clip_acceleration(a)

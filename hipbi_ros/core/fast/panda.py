@@ -18,6 +18,7 @@ BlendedPolicy` rebuilds it when any expert attribute is assigned (see
 from __future__ import annotations
 
 import numbers
+import threading
 from typing import NamedTuple, Optional
 
 import numpy as np
@@ -292,6 +293,8 @@ class PandaFastPath:
         self.expert_ids = [id(e) for e in experts]
         self.num_points = self.consts.radii.shape[0]
         self._buffers: dict = {}
+        self._tick_args = None
+        self._tick_lock = threading.Lock()  # the tick's work arrays: one caller at a time
 
     def _alloc_kin(self, K: int):
         P = self.num_points
@@ -350,6 +353,39 @@ class PandaFastPath:
         kin = Kinematics(pts, pv, jac, acc, q, qd, self.model.radii)
         return a, (logdet if want_logdet else None), kin, Pullback(A, b)
 
+
+    def action(self, q, qd, ctx, beta, ridge: float) -> Optional[np.ndarray]:
+        """:meth:`step`'s action alone (the controller's tick): a fresh (K, 7) array, or None
+        if the context is not covered. The kernel's arguments are packed once and its work
+        arrays kept per batch size (only the action leaves this call), which halves the
+        Python cost of a tick."""
+        arrs = context_arrays(ctx)
+        if arrs is None:
+            return None
+        q, qd, beta = _f64(q), _f64(qd), _f64(beta)
+        K = q.shape[0]
+        work = self._buffers.get(("tick", K))
+        if work is None:
+            pts, pv, jac, acc = self._alloc_kin(K)
+            E = self.table.kinds.shape[0]
+            work = (pts, pv, jac, acc, np.empty((K, E, 7, 7)), np.empty((K, E, 7)),
+                    np.empty((K, 7)), np.zeros(K), np.empty(K, dtype=np.int64),
+                    np.empty((K, 7, 7)), np.empty((K, 7)))
+            self._buffers[("tick", K)] = work
+        if self._tick_args is None:
+            c, t = self.consts, self.table
+            self._tick_args = (c.w_a, c.w_b, c.w_c, c.w_t, c.axis, c.parents, c.support,
+                               c.point_joint, c.point_offset, c.radii, t.kinds, t.fpar,
+                               t.vpar, t.span, t.idx)
+            self._a_max = _f64(self.model.a_max)
+        with self._tick_lock:
+            panda_step(q, qd, *self._tick_args, *arrs, beta, float(ridge), self._a_max, False,
+                       *work)
+            a, status, A_sum, b_sum = work[6].copy(), work[8], work[9], work[10]
+            if status.any():  # a zero pivot: numpy's own solve (its least-squares fallback)
+                bad = np.flatnonzero(status)
+                a[bad] = self.model.clip_acceleration(solve_spd(A_sum[bad], b_sum[bad], ridge))
+        return a
 
     def buffers(self, N: int, H: int) -> RolloutBuffers:
         """Output arrays for N samples over H steps, allocated once per (N, H).
@@ -482,6 +518,8 @@ def _tiny_path() -> PandaFastPath:
     path.num_points = 2
     path.expert_ids = []
     path._buffers = {}
+    path._tick_args = None
+    path._tick_lock = threading.Lock()
     ctx = Context(np.zeros(3), spheres=Spheres(np.ones((1, 3)), np.ones(1), np.zeros((1, 3))),
                   boxes=Boxes(np.ones((1, 3)), np.ones((1, 3)), np.zeros((1, 3))),
                   floor_height=0.0)
@@ -502,6 +540,7 @@ def warm_up_kernels(parallel: bool = False) -> None:
     path.pullbacks_at(kin, path._warm_ctx)
     beta = np.full((1, 7), 1.0 / 7)
     path.step(q, qd, path._warm_ctx, beta, 1e-6, True)
+    path.action(q, qd, path._warm_ctx, beta, 1e-6)
     from hipbi_ros.core.rollout import forecast
 
     fc = forecast(path._warm_ctx, 2, 0.1, 2)

@@ -51,7 +51,8 @@ class RobotModel(ABC):
     def clip_acceleration(self, a: np.ndarray) -> np.ndarray:
         """Clip (K, n) accelerations to ``a_max``; non-finite entries become 0."""
         a = np.where(np.isfinite(a), a, 0.0)
-        return np.clip(a, -self.a_max, self.a_max)
+        # np.clip's own dispatch costs more than the clip on (K, n): min(max()) is the same.
+        return np.minimum(np.maximum(a, -self.a_max), self.a_max)
 
     def integrate(self, q, qd, a, dt: float):
         """One semi-implicit Euler step of ``dt`` [s] within the limits.
@@ -60,12 +61,12 @@ class RobotModel(ABC):
             (q_next (K, n), qd_next (K, n), a_applied (K, n)).
         """
         a = self.clip_acceleration(a)
-        qd_n = np.clip(qd + dt * a, -self.v_max, self.v_max)
+        qd_n = np.minimum(np.maximum(qd + dt * a, -self.v_max), self.v_max)
         q_n = q + dt * qd_n
         lo = q_n < self.q_min
         hi = q_n > self.q_max
-        if np.any(lo) or np.any(hi):
-            q_n = np.clip(q_n, self.q_min, self.q_max)
+        if (lo | hi).any():
+            q_n = np.minimum(np.maximum(q_n, self.q_min), self.q_max)
             qd_n = np.where(lo & (qd_n < 0) | hi & (qd_n > 0), 0.0, qd_n)
         a_applied = (qd_n - qd) / dt
         return q_n, qd_n, a_applied
