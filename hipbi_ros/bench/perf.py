@@ -38,6 +38,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import json
+import multiprocessing
 import os
 import platform
 import pstats
@@ -247,10 +248,56 @@ def _vm_hwm_mb(pid: int) -> Optional[float]:
     return None
 
 
+def _state_stream(env, rate, names, q_base, qd_const, spacing, tags, ctx_ros, sent, seq, stop):
+    """The measurement's joint-state stream (a child process of :func:`ros_measure`): states
+    at ``rate`` with the tag ``q_0 = base + spacing * (k % tags)``, the goal and obstacles at
+    50 Hz; ``sent[k]`` is state k's publish time (perf_counter_ns), ``seq`` the last k."""
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    import rclpy
+    from sensor_msgs.msg import JointState, PointCloud2
+
+    from hipbi_ros.nodes import conversions as conv
+    from hipbi_ros.nodes import qos, topics
+
+    rclpy.init()
+    node = rclpy.create_node("hipbi_perf_bridge")
+    state_pub = node.create_publisher(JointState, topics.JOINT_STATES, qos.STREAM_PUB)
+    goal_pub = node.create_publisher(PointCloud2, topics.GOAL, qos.WORLD_PUB)
+    sph_pub = node.create_publisher(PointCloud2, topics.SPHERES, qos.WORLD_PUB)
+    box_pub = node.create_publisher(PointCloud2, topics.BOXES, qos.WORLD_PUB)
+    period = 1.0 / rate
+    deadline = time.monotonic()
+    k = 0
+    try:
+        while not stop.is_set() and k < len(sent):
+            now = node.get_clock().now().nanoseconds
+            q = q_base.copy()
+            q[0] += spacing * (k % tags)
+            msg = conv.joint_state_msg(names, q, qd_const, now)
+            sent[k] = time.perf_counter_ns()
+            state_pub.publish(msg)
+            seq.value = k
+            if k % int(rate / 50) == 0:
+                goal_pub.publish(conv.cloud_msg(conv.GOAL_FIELDS, conv.goal_rows(ctx_ros), now))
+                sph_pub.publish(conv.cloud_msg(conv.SPHERE_FIELDS, conv.sphere_rows(ctx_ros), now))
+                box_pub.publish(conv.cloud_msg(conv.BOX_FIELDS, conv.box_rows(ctx_ros), now))
+            k += 1
+            deadline += period
+            delay = deadline - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -period:
+                deadline = time.monotonic()
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
 def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "maze",
                 world_ctx=None, rate: float = 1000.0, with_planner: bool = True,
                 controller_args: Sequence[str] = ()) -> dict:
-    """Real controller (+ planner) node processes around a minimal 1 kHz bridge in this process.
+    """Real controller (+ planner) node processes around a minimal 1 kHz bridge (its own
+    process, :func:`_state_stream`) and a monitor node in this process.
 
     The bridge publishes ``/joint_states`` at ``rate`` whose first joint carries a tag,
     ``q_0 = base + spacing * (seq % tags)``, with a small constant velocity, and the goal and
@@ -276,7 +323,6 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import JointTrajectory
     from diagnostic_msgs.msg import DiagnosticArray
-    from sensor_msgs.msg import JointState, PointCloud2
 
     from hipbi_ros.nodes import conversions as conv
     from hipbi_ros.nodes import qos, topics
@@ -317,11 +363,7 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
             stderr=subprocess.STDOUT, cwd=ROOT,
             preexec_fn=(lambda n=nice: os.nice(n)) if nice else None)
     rclpy.init()
-    node = Node("hipbi_perf_bridge")
-    state_pub = node.create_publisher(JointState, topics.JOINT_STATES, qos.STREAM_PUB)
-    goal_pub = node.create_publisher(PointCloud2, topics.GOAL, qos.WORLD_PUB)
-    sph_pub = node.create_publisher(PointCloud2, topics.SPHERES, qos.WORLD_PUB)
-    box_pub = node.create_publisher(PointCloud2, topics.BOXES, qos.WORLD_PUB)
+    node = Node("hipbi_perf_monitor")
     commands, references, diags = [], [], {}
     recording = threading.Event()
 
@@ -341,33 +383,18 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
     node.create_subscription(JointTrajectory, topics.REFERENCE, reference_callback,
                              qos.STREAM_SUB, raw=True)
     node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diagnostics_callback, 10)
-    sent = np.zeros(int(rate * (duration + 120)) + 10, dtype=np.int64)
-    seq_box = [0]
-    stop = threading.Event()
-
-    def publish_loop():
-        period = 1.0 / rate
-        deadline = time.monotonic()
-        k = 0
-        while not stop.is_set() and k < sent.shape[0]:
-            now = node.get_clock().now().nanoseconds
-            q = q_base.copy()
-            q[0] += spacing * (k % tags)
-            msg = conv.joint_state_msg(names, q, qd_const, now)
-            sent[k] = time.perf_counter_ns()
-            state_pub.publish(msg)
-            seq_box[0] = k
-            if k % int(rate / 50) == 0:
-                goal_pub.publish(conv.cloud_msg(conv.GOAL_FIELDS, conv.goal_rows(ctx_ros), now))
-                sph_pub.publish(conv.cloud_msg(conv.SPHERE_FIELDS, conv.sphere_rows(ctx_ros), now))
-                box_pub.publish(conv.cloud_msg(conv.BOX_FIELDS, conv.box_rows(ctx_ros), now))
-            k += 1
-            deadline += period
-            delay = deadline - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -period:
-                deadline = time.monotonic()
+    # The state stream comes from a process of its own (as a robot driver would), so that
+    # the monitor's callbacks do not delay it; it records each state's publish time on the
+    # monotonic clock this process reads too (perf_counter_ns).
+    n_sent = int(rate * (duration + 120)) + 10
+    mp = multiprocessing.get_context("spawn")
+    sent_shared = mp.RawArray("q", n_sent)
+    seq_shared = mp.RawValue("q", 0)
+    stop = mp.Event()
+    pub_proc = mp.Process(target=_state_stream, daemon=True, args=(
+        env, rate, names, q_base, qd_const, spacing, tags, ctx_ros, sent_shared, seq_shared,
+        stop))
+    sent = np.frombuffer(sent_shared, dtype=np.int64)
 
     # The measuring side dispatches from C++ too, so that its own queueing stays out of the
     # latency it measures (the controller runs with its default executor).
@@ -375,8 +402,7 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
 
     executor = make_executor("events")
     executor.add_node(node)
-    pub_thread = threading.Thread(target=publish_loop, daemon=True)
-    pub_thread.start()
+    pub_proc.start()
     out: dict = {"scenario": scenario, "rate_hz_target": rate,
                  "nodes": sorted(procs), "duration_s": duration}
     mem = {}
@@ -395,18 +421,20 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
         while time.monotonic() - t_settle < 2.0:  # let the planner's first cycles land
             executor.spin_once(timeout_sec=0.05)
         references.clear()
-        first_seq = seq_box[0]
+        first_seq = seq_shared.value
         recording.set()
         t0 = time.monotonic()
         while time.monotonic() - t0 < duration:
             executor.spin_once(timeout_sec=0.05)
         recording.clear()
-        last_seq = seq_box[0]
+        last_seq = seq_shared.value
         for name, p in procs.items():
             mem[name] = _vm_hwm_mb(p.pid)
     finally:
         stop.set()
-        pub_thread.join(2.0)
+        pub_proc.join(5.0)
+        if pub_proc.is_alive():
+            pub_proc.kill()
         codes = _stop(procs)
         for log in logs:
             log.close()
