@@ -312,7 +312,7 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
         world_ctx: the world to publish (model units); planar: the maze world's own.
     """
     from hipbi_ros import scenario as scen
-    from hipbi_ros.demo import _stop, ros_env
+    from hipbi_ros.demo import _child_setup, _stop, ros_env
 
     env = ros_env(domain_id)
     for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID"):
@@ -361,7 +361,7 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
         procs[name] = subprocess.Popen(
             [sys.executable, "-m", module, *common, *extra], env=env, stdout=log,
             stderr=subprocess.STDOUT, cwd=ROOT,
-            preexec_fn=(lambda n=nice: os.nice(n)) if nice else None)
+            preexec_fn=_child_setup(nice))  # nice level; SIGTERM if this process dies
     rclpy.init()
     node = Node("hipbi_perf_monitor")
     commands, references, diags = [], [], {}
