@@ -43,6 +43,11 @@
       margin: 0.02            # planned clearance below which a step counts as collision [m]
                               # (moving spheres: 0.01 let 4 of 250 episodes touch a sphere
                               # on seeds 0-49, 0.02 none; panda_static keeps 0.01)
+      margin_growth: 1.0      # a moving sphere's uncertainty band beyond margin grows by
+                              # this times the distance it moves along the forecast
+                              # (|v| t); a step in the band counts partly (rollout.py)
+      margin_growth_cap: 0.05 # widest band [m]: the constant-velocity forecast misses the
+                              # spheres' bounces (the planner is not told where they are)
       self_margin: 0.01       # planned self-collision sphere clearance below which a step
                               # counts as collision [m] (PyBullet saw a link2-hand contact
                               # at a sphere clearance of 5 mm)

@@ -110,10 +110,19 @@ def test_compiled_rollout_and_cost_equal_the_reference(model, policies, world, N
     np.testing.assert_allclose(fast_r.self_clearance(tf.points, tf.radii, pairs),
                                pair_clearance(tr.points, tr.radii, pairs), **TOL)
     for cost in (TaskCost(margin=0.02, points=idx), TaskCost(lambda_pi=0.1, terminal_weight=2.0),
-                 TaskCost(margin=0.02, points=idx, pairs=pairs, self_margin=0.03)):
+                 TaskCost(margin=0.02, points=idx, pairs=pairs, self_margin=0.03),
+                 TaskCost(margin=0.02, points=idx, margin_growth=1.0, margin_growth_cap=0.05)):
         np.testing.assert_allclose(
             cost(tf, clearance=fast_r.clearance, self_clearance=fast_r.self_clearance),
             cost(tr), **TOL)
+    # Grown margins call the compiled clearance once per moving obstacle, on sub-forecasts;
+    # the margin -0.1 (this world's spheres sit on the arm) leaves some steps free.
+    grown = TaskCost(margin=-0.1, points=idx, margin_growth=2.0, margin_growth_cap=0.1)
+    share = grown.obstacle_collisions(tf, fast_r.clearance)
+    np.testing.assert_allclose(share, grown.obstacle_collisions(tr), rtol=0.0, atol=1e-6)
+    if world in ("moving", "no_spheres") and N == 64 and not at_limit:
+        plain = dataclasses.replace(grown, margin_growth=0.0).obstacle_collisions(tr)
+        assert plain.sum() < np.sum(share > 0) and share.sum() < share.size
 
 
 @pytest.mark.parametrize("world", sorted(WORLDS))

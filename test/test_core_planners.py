@@ -427,3 +427,123 @@ def test_planar_task_cost_is_unchanged_by_the_self_collision_term():
               96.0901336047776, 21.662545743640884, 32.23442565350767, 35.47642295618153,
               49.329939962410805, 39.72236768442364, 9.951646195027594, 43.721305866904736]
     np.testing.assert_allclose(cost(traj), before, rtol=1e-14, atol=0.0)
+
+
+def test_task_cost_rejects_a_negative_or_nan_margin_growth():
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ConfigError, match=r"^margin_growth: expected a value in \[0.0, inf\]"):
+            TaskCost(margin_growth=bad)
+    for bad in (-0.01, float("nan"), -float("inf")):
+        with pytest.raises(ConfigError, match=r"^margin_growth_cap: expected a value in"):
+            TaskCost(margin_growth=1.0, margin_growth_cap=bad)
+    assert TaskCost().margin_growth == 0.0 and TaskCost().margin_growth_cap == float("inf")
+    TaskCost(margin_growth=2.0, margin_growth_cap=0.0)  # a zero cap is the plain margin
+
+
+def test_zero_margin_growth_is_the_paper_cost():
+    """The default, and a cap without growth, cost what the cost without the growth did (the
+    recorded values of test_planar_task_cost_is_unchanged_by_the_self_collision_term); a
+    growth in a world at rest changes nothing either."""
+    ctx, traj = _random_planar_rollout(11, 16, 6)
+    before = [93.21135470059042, 35.42501541966875, 33.61527026668634, 26.43829830416177,
+              66.57616761358099, 63.170403811763066, 25.474813606154594, 58.12533142290343,
+              96.0901336047776, 21.662545743640884, 32.23442565350767, 35.47642295618153,
+              49.329939962410805, 39.72236768442364, 9.951646195027594, 43.721305866904736]
+    kw = dict(goal_weight=0.5, terminal_weight=2.0, collision_weight=100.0, margin=0.3)
+    for extra in ({}, {"margin_growth": 0.0, "margin_growth_cap": 0.5}):
+        np.testing.assert_array_equal(TaskCost(**kw, **extra)(traj), before)
+    rest = Context(goal=ctx.goal, spheres=dataclasses.replace(
+        ctx.spheres, velocities=np.zeros_like(ctx.spheres.velocities)), boxes=dataclasses.replace(
+        ctx.boxes, velocities=np.zeros_like(ctx.boxes.velocities)))
+    still = traj._replace(forecast=forecast(rest, 6, 1.0))
+    np.testing.assert_array_equal(TaskCost(**kw, margin_growth=3.0)(still), TaskCost(**kw)(still))
+
+
+def _passing_trajectory(moving: str, velocity: float):
+    """A bare point resting at the origin for 5 steps of 1 s; a circle (``moving="sphere"``,
+    radius 1 at x = 1.45) or a box (half extents 1 at x = 1.45) moving along x at
+    ``velocity``, so its clearance is 0.45 + velocity * t at t = 1..5. A circle at rest
+    0.3 away below the point never comes within the margin 0.2."""
+    from hipbi_ros.core.rollout import Trajectory
+
+    still = Spheres(np.array([[0.0, -1.3]]), np.array([1.0]), np.zeros((1, 2)))
+    if moving == "sphere":
+        ctx = Context(goal=np.zeros(2), spheres=Spheres(
+            np.array([[0.0, -1.3], [1.45, 0.0]]), np.array([1.0, 1.0]),
+            np.array([[0.0, 0.0], [velocity, 0.0]])))
+    else:
+        ctx = Context(goal=np.zeros(2), spheres=still, boxes=Boxes(
+            np.array([[1.45, 0.0]]), np.ones((1, 2)), np.array([[velocity, 0.0]])))
+    fc = forecast(ctx, 5, 1.0)
+    return Trajectory(np.zeros((1, 5, 1, 2)), np.zeros((1, 5, 2)), np.zeros((1, 5, 2)),
+                      np.zeros(1), fc.end_contexts, np.zeros((1, 5)), fc)
+
+
+@pytest.mark.parametrize("moving", ["sphere", "box"])
+def test_a_moving_obstacles_band_grows_with_look_ahead_time(moving):
+    """An obstacle receding at 0.1 /s: clearance 0.55, 0.65, 0.75, 0.85, 0.95 against the
+    margin 0.2 and the band g = min(growth * 0.1 * t, cap). Growth 2: g = 0.2, 0.4, 0.6, 0.8,
+    1.0 (margin + g = 0.4, 0.6, 0.8, 1.0, 1.2), so t = 3, 4, 5 count (0.8 - 0.75) / 0.6,
+    (1.0 - 0.85) / 0.8, (1.2 - 0.95) / 1.0; the cap 0.58 leaves (0.78 - 0.75) / 0.58 at t = 3;
+    the cap 0.5 (margin + g <= 0.7) and growth 1 (margin + g = 0.2 + 0.1 t) nothing."""
+    traj = _passing_trajectory(moving, 0.1)
+    cost = TaskCost(goal_weight=0.0, terminal_weight=0.0, collision_weight=5.0, margin=0.2)
+    np.testing.assert_allclose(trajectory_clearance(traj.points, traj.radii, traj.forecast),
+                               [[0.3, 0.3, 0.3, 0.3, 0.3]], atol=1e-12)  # the circle at rest
+    assert cost(traj)[0] == 0.0
+    cases = [(2.0, float("inf"), [0, 0, 0.05 / 0.6, 0.15 / 0.8, 0.25 / 1.0]),
+             (2.0, 0.58, [0, 0, 0.03 / 0.58, 0, 0]),
+             (2.0, 0.5, [0, 0, 0, 0, 0]), (1.0, float("inf"), [0, 0, 0, 0, 0])]
+    for growth, cap, share in cases:
+        grown = dataclasses.replace(cost, margin_growth=growth, margin_growth_cap=cap)
+        sph, box = grown.bands(traj.forecast)
+        np.testing.assert_allclose((sph if moving == "sphere" else box)[:, -1],
+                                   np.minimum(growth * 0.1 * np.arange(1, 6), cap))
+        np.testing.assert_array_equal(sph[:, 0], 0.0)  # the circle at rest has no band
+        np.testing.assert_allclose(grown.obstacle_collisions(traj)[0], share, atol=1e-12)
+        assert grown(traj)[0] == pytest.approx(5.0 * sum(share) / 5, abs=1e-12)
+
+
+def test_a_step_within_the_margin_counts_fully_whatever_the_band():
+    """An obstacle approaching at 0.1 /s: clearance 0.35, 0.25, 0.15, 0.05, -0.05. Steps 3-5
+    are within the margin 0.2: whole collision steps, with or without growth; with growth 2
+    steps 1 and 2 count (0.4 - 0.35) / 0.2 and (0.6 - 0.25) / 0.4 of one."""
+    traj = _passing_trajectory("sphere", -0.1)
+    cost = TaskCost(goal_weight=0.0, terminal_weight=0.0, collision_weight=5.0, margin=0.2)
+    np.testing.assert_array_equal(cost.obstacle_collisions(traj)[0], [0, 0, 1, 1, 1])
+    assert cost(traj)[0] == pytest.approx(3.0)
+    grown = dataclasses.replace(cost, margin_growth=2.0)
+    np.testing.assert_allclose(grown.obstacle_collisions(traj)[0],
+                               [0.05 / 0.2, 0.35 / 0.4, 1, 1, 1], atol=1e-12)
+    assert grown(traj)[0] == pytest.approx(3.0 + 0.25 + 0.875)
+
+
+def test_grown_margins_count_each_obstacle_against_its_own_band():
+    """On seeded planar rollouts (3 moving circles, 2 moving boxes) a step's share of a
+    collision is the largest over the obstacles, each alone against its own band (the exact
+    geometry); more steps count than with the plain margin."""
+    H = 6
+    ctx, traj = _random_planar_rollout(4, 64, H)
+    margin, growth, cap = 0.3, 1.5, 0.8
+    share = TaskCost(margin=margin, margin_growth=growth, margin_growth_cap=cap
+                     ).obstacle_collisions(traj)
+    speeds = [np.linalg.norm(ctx.spheres.velocities, axis=-1),
+              np.linalg.norm(ctx.boxes.velocities, axis=-1)]
+    ref = np.zeros_like(share)
+    for k in range(H):
+        t = k + 1.0
+        world = ctx.predict(t)
+        for kind, speed in zip(("spheres", "boxes"), speeds):
+            group = getattr(world, kind)
+            for i, v in enumerate(speed):
+                one = dataclasses.replace(group, **{f: getattr(group, f)[i:i + 1] for f in (
+                    ("centers", "radii", "velocities") if kind == "spheres"
+                    else ("centers", "half_extents", "velocities"))})
+                clear = min_clearance(traj.points[:, k], traj.radii,
+                                      Context(goal=world.goal, **{kind: one}))
+                g = min(growth * v * t, cap)
+                ref[:, k] = np.maximum(ref[:, k], np.clip((margin + g - clear) / g, 0.0, 1.0))
+    np.testing.assert_allclose(share, ref, rtol=1e-12, atol=1e-12)
+    plain = TaskCost(margin=margin).obstacle_collisions(traj)
+    assert np.all(share[plain] == 1.0)
+    assert np.sum(share > 0) > plain.sum() and np.any((share > 0) & (share < 1))

@@ -6,7 +6,13 @@ model (:meth:`Context.predict`). One vectorised call per integration step serves
 population. The cost is the paper's task cost ``J_C = sum_k c_k`` (goal distance and
 collision), averaged over the horizon, plus a terminal goal term. A step is in collision when a
 robot point comes within ``margin`` of an obstacle or, for a robot with self-collision sphere
-pairs (the Panda), two paired spheres come within ``self_margin`` of each other.
+pairs (the Panda), two paired spheres come within ``self_margin`` of each other. The
+constant-velocity forecast misses an obstacle that stops or turns back (after a reversal at
+``tau`` it is off by ``2 |v| (t - tau)`` at look-ahead time ``t``); with ``margin_growth > 0``
+a moving obstacle has an uncertainty band ``g(t) = min(margin_growth |v| t,
+margin_growth_cap)`` beyond the margin, and a step whose clearance ``c`` falls into it counts
+as the share ``(margin + g - c) / g`` of a collision step (the chance of a collision if the
+forecast's error were uniform in [0, g]).
 
 :func:`simulate` and :class:`TaskCost` with :func:`trajectory_clearance` and
 :func:`pair_clearance` are the reference.
@@ -18,6 +24,7 @@ by the compiled path it rolls the whole population out in one compiled call
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable, NamedTuple, Optional
 
@@ -40,6 +47,8 @@ class Forecast(NamedTuple):
         sphere_centers: (H, M, d); sphere_radii: (M,).
         box_centers: (H, B, d); box_half: (B, d).
         floor_height: floor height or None.
+        times: (H,) look-ahead time at the end of each look-ahead step [s or world steps].
+        sphere_velocities: (M, d); box_velocities: (B, d), the forecast's constant velocities.
     """
 
     step_contexts: list
@@ -50,6 +59,9 @@ class Forecast(NamedTuple):
     box_centers: np.ndarray
     box_half: np.ndarray
     floor_height: object
+    times: np.ndarray
+    sphere_velocities: np.ndarray
+    box_velocities: np.ndarray
 
 
 def forecast(ctx: Context, horizon: int, dt: float, substeps: int = 1) -> Forecast:
@@ -68,6 +80,9 @@ def forecast(ctx: Context, horizon: int, dt: float, substeps: int = 1) -> Foreca
         np.stack([c.boxes.centers for c in ends]),
         ctx.boxes.half_extents,
         ctx.floor_height,
+        dt * np.arange(1, horizon + 1),
+        ctx.spheres.velocities,
+        ctx.boxes.velocities,
     )
 
 
@@ -225,6 +240,15 @@ class TaskCost:
         terminal_weight: weight of the goal distance at the last step [1/unit].
         collision_weight: cost of each look-ahead step spent in collision (clearance < margin).
         margin: clearance below which a step counts as a collision [unit].
+        margin_growth: growth of a moving obstacle's uncertainty band per unit of the
+            distance it moves along the forecast (>= 0, dimensionless): at look-ahead time
+            ``t`` an obstacle of speed ``|v|`` has the band ``g = min(margin_growth |v| t,
+            margin_growth_cap)`` beyond ``margin``, and a step with clearance ``c`` in it
+            counts as ``(margin + g - c) / g`` of a collision step (1 within ``margin``, as
+            before). It covers the forecast's error when an obstacle stops or turns back
+            without being told where it would, and keeps the planner off the margin of a fast
+            obstacle. 0 (the default): ``margin`` for every obstacle, the paper's cost.
+        margin_growth_cap: widest band [unit] (>= 0; default unbounded).
         point: robot point whose distance to the goal is measured.
         lambda_pi: weight of ``log pi(a | beta, s)`` (HiPBI only; see the planner).
         points: robot points whose clearance counts (None: all), e.g. the Panda's moving
@@ -248,9 +272,14 @@ class TaskCost:
     points: Optional[tuple] = None
     pairs: Optional[tuple] = None
     self_margin: float = 0.01
+    margin_growth: float = 0.0
+    margin_growth_cap: float = math.inf
 
     def __post_init__(self):
         check_range("self_margin", self.self_margin)
+        check_range("margin_growth", self.margin_growth, 0.0)
+        if self.margin_growth_cap != math.inf:  # unbounded is allowed, not NaN or negative
+            check_range("margin_growth_cap", self.margin_growth_cap, 0.0)
         if self.pairs is not None:
             arr = np.asarray(self.pairs)
             if arr.size == 0:
@@ -277,15 +306,64 @@ class TaskCost:
         """
         fc = traj.forecast
         dist = np.linalg.norm(traj.points[:, :, self.point] - fc.goals[None], axis=-1)  # (K, H)
-        hit = clearance(traj.points, traj.radii, fc, self.points) < self.margin
+        hit = self.obstacle_collisions(traj, clearance)
         if self.pairs is not None:
-            hit = hit | (self_clearance(traj.points, traj.radii, self.pairs) < self.self_margin)
+            hit = np.maximum(hit, self_clearance(traj.points, traj.radii, self.pairs)
+                             < self.self_margin)
         cost = self.goal_weight * dist.mean(axis=1) + self.terminal_weight * dist[:, -1]
         cost = cost + self.collision_weight * np.mean(hit, axis=1)
         if self.lambda_pi:
             # log pi(a*|beta, s) at the mode = 0.5 log det A - (n/2) log(2 pi).
             cost = cost - self.lambda_pi * 0.5 * traj.logdet.sum(axis=1)
         return cost
+
+    def bands(self, fc: Forecast) -> tuple:
+        """Width of each obstacle's uncertainty band at each look-ahead step, ``g`` of
+        ``margin_growth``: ((H, M) spheres, (H, B) boxes) [unit], 0 for those at rest."""
+
+        def band(velocities):
+            speed = np.linalg.norm(np.asarray(velocities, float), axis=-1)  # (N,)
+            return np.minimum(self.margin_growth * fc.times[:, None] * speed,
+                              self.margin_growth_cap)
+
+        return band(fc.sphere_velocities), band(fc.box_velocities)
+
+    def obstacle_collisions(self, traj: Trajectory,
+                            clearance: Callable = trajectory_clearance) -> np.ndarray:
+        """Share of a collision step of each look-ahead step, (K, H): bool (clearance <
+        ``margin``) without ``margin_growth``, else in [0, 1] (see ``margin_growth``).
+
+        ``clearance`` is as in :meth:`__call__`. With ``margin_growth`` it is called once for
+        the obstacles at rest and the floor, and once for each moving obstacle alone (the
+        clearance functions take radii per obstacle, not per step, so the bands cannot be
+        folded into the radii).
+        """
+        fc, pts, radii, idx = traj.forecast, traj.points, traj.radii, self.points
+        if self.margin_growth == 0.0:
+            return clearance(pts, radii, fc, idx) < self.margin
+        g_sph, g_box = self.bands(fc)
+        ms, mb = np.any(g_sph > 0.0, axis=0), np.any(g_box > 0.0, axis=0)  # moving ones
+        H, d = fc.sphere_centers.shape[0], fc.sphere_centers.shape[-1]
+        no_box = dict(box_centers=np.zeros((H, 0, d)), box_half=np.zeros((0, d)))
+        no_sph = dict(sphere_centers=np.zeros((H, 0, d)), sphere_radii=np.zeros(0))
+        rest = fc._replace(sphere_centers=fc.sphere_centers[:, ~ms],
+                           sphere_radii=fc.sphere_radii[~ms],
+                           box_centers=fc.box_centers[:, ~mb], box_half=fc.box_half[~mb])
+        out = (clearance(pts, radii, rest, idx) < self.margin).astype(float)
+        alone = [(fc._replace(sphere_centers=fc.sphere_centers[:, m:m + 1],
+                              sphere_radii=fc.sphere_radii[m:m + 1], floor_height=None,
+                              **no_box), g_sph[:, m]) for m in np.flatnonzero(ms)]
+        alone += [(fc._replace(box_centers=fc.box_centers[:, b:b + 1],
+                               box_half=fc.box_half[b:b + 1], floor_height=None, **no_sph),
+                   g_box[:, b]) for b in np.flatnonzero(mb)]
+        for one, g in alone:
+            c = clearance(pts, radii, one, idx)
+            share = np.where(c < self.margin, 1.0, 0.0)
+            inside = g > 0.0  # (H,) every step of a moving obstacle but a zero look-ahead
+            share[:, inside] = np.clip((self.margin + g[inside] - c[:, inside]) / g[inside],
+                                       0.0, 1.0)
+            out = np.fmax(out, share)  # a NaN clearance does not count, as without growth
+        return out
 
 
 class PolicyRollout:
