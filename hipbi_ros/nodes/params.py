@@ -62,9 +62,12 @@ NODE_PARAMETERS = {
         "period or a thread hand-over; a state under half a period after a tick waits for the "
         "next one."),
     "controller.executor": NodeParameter(
-        "events", "rclpy executor of the controller's message callbacks: 'events' (rclpy's "
-        "EventsExecutor, callbacks dispatched from C++: far less per-message overhead) or "
-        "'single' (SingleThreadedExecutor).", choices=("events", "single")),
+        "single", "rclpy executor of the controller's message callbacks: 'single' "
+        "(SingleThreadedExecutor) or 'events' (rclpy's experimental EventsExecutor, "
+        "callbacks dispatched from C++: less per-message overhead, but in the network-cut "
+        "fault test its controller twice saw its own robot's state stream stall past "
+        "controller.state_timeout, 2 of 6 runs; 'single' 0 of 5).",
+        choices=("single", "events")),
     "controller.command_mode": NodeParameter(
         "velocity", "what the command topic carries: integrated joint velocities or "
         "positions (ros2_control forward_velocity/position controller).",
