@@ -52,7 +52,6 @@ class DeadlineLoop:
         self._tick_lock = threading.Lock()
         self._last_start = -float("inf")
         self._rephased = False
-        self._last_inline = False
         self._early = None
         self._last_call = None  # time of the last tick_inline call
         self._stream = None  # smoothed period of the tick_inline calls [s]
@@ -104,11 +103,10 @@ class DeadlineLoop:
                 self._kick.set()
                 return False
             self._call(started)
-            self._last_inline = True
             self.kicks += 1
             self.inline_ticks += 1
             self._rephased = True
-        self._kick.set()  # wake the loop thread: its next deadline is one period from here
+        self._kick.set()  # wake the loop thread: it re-phases to this tick (_inline_deadline)
         return True
 
     def _call(self, started: float) -> None:
@@ -134,7 +132,6 @@ class DeadlineLoop:
                 started = time.monotonic()
                 if started - self._last_start >= 0.5 * self.period:
                     self._call(started)
-                    self._last_inline = False
                     deadline += self.period
                 else:  # an inline tick came just before this deadline: it was this tick
                     deadline = self._inline_deadline()
@@ -164,8 +161,8 @@ class DeadlineLoop:
 
     def _wait_kick(self, deadline: float):
         """Sleep until ``deadline``. Returns None at the deadline (tick then); the time to
-        tick at after a kick that came at least half a period after the last tick (now); or,
-        after an inline tick, the time one period after it (re-phased, no tick now). An
+        tick at after a kick that came at least half a period after the last tick (now).
+        After an inline tick or an early inline kick it re-phases (no tick now) and waits on. An
         earlier kick keeps the schedule (the state waits at most one period), so that kicks
         never add ticks beyond about ``rate``."""
         while True:
