@@ -237,24 +237,15 @@ class PandaModel(RobotModel):
         finger_opening: float = FINGER_OPENING,
         margin: float = 0.0,
     ):
-        import pinocchio as pin
+        from hipbi_ros.core.models.urdf import UrdfChain
 
         check_range("finger_opening", finger_opening, 0.0, 0.04)
         check_range("margin", margin, 0.0, 0.5)
         path = default_urdf_path() if urdf_path is None else str(urdf_path)
         if not os.path.isfile(path):
             raise ConfigError(f"urdf_path: no such file {path!r}")
-        full = pin.buildModelFromUrdf(path)
-        lock = [full.getJointId(n) for n in full.names[1:] if n not in ARM_JOINTS]
-        missing = [n for n in ARM_JOINTS if not full.existJointName(n)]
-        if missing:
-            raise ConfigError(f"urdf_path: {path} lacks the Panda joints {missing}")
-        q_ref = pin.neutral(full)
-        for jid in lock:
-            q_ref[full.joints[jid].idx_q] = finger_opening
-        model = pin.buildReducedModel(full, lock, q_ref)
-        if model.nq != 7 or tuple(model.names[1:]) != ARM_JOINTS:
-            raise ConfigError(f"urdf_path: expected the joints {ARM_JOINTS}, got {model.names}")
+        # Every other non-fixed joint (the two fingers) is locked at finger_opening.
+        chain = UrdfChain(path, ARM_JOINTS, float(finger_opening))
 
         self.dof = 7
         self.joint_names = ARM_JOINTS
@@ -265,54 +256,45 @@ class PandaModel(RobotModel):
         self.a_max = DDQ_MAX.copy()
         self.finger_opening = float(finger_opening)
         self.urdf_path = path
+        self._chain = chain
 
         # Per joint (1..7): its parent and W = [R_place (a a^T) | R_place (I - a a^T) |
         # R_place [a]x | t_place], so that a joint's world frame is one product with its
         # parent's rotation, affine in (cos q, sin q) (see _frames_flat).
-        self._parents = np.array(model.parents[1:], dtype=int)
+        parents, R_place, t_place, axes = chain.chain()
+        self._parents = parents
         self._W = np.empty((7, 3, 10))
-        self._axis = np.empty((7, 3))
-        for i in range(1, 8):
-            a = _joint_axis(model.joints[i])
-            R = model.jointPlacements[i].rotation
-            t = model.jointPlacements[i].translation
+        self._axis = axes.copy()
+        for i in range(7):
+            a, R, t = axes[i], R_place[i], t_place[i]
             aa = np.outer(a, a)
-            self._W[i - 1] = np.hstack((R @ aa, R @ (np.eye(3) - aa), R @ _skew(a), t[:, None]))
-            self._axis[i - 1] = a
+            self._W[i] = np.hstack((R @ aa, R @ (np.eye(3) - aa), R @ _skew(a), t[:, None]))
         # support[j, i]: joint i moves body j (joint index 0 = universe, not a column).
         support = np.zeros((8, 7))
         for j in range(1, 8):
             k = j
             while k > 0:
                 support[j, k - 1] = 1.0
-                k = model.parents[k]
+                k = parents[k - 1]
         self._support = support
 
-        # Robot points as pinocchio frames (for the reference implementation and for tests).
-        ee = model.getFrameId(EE_FRAME)
-        if ee >= model.nframes:
+        # Robot points: the end effector, then the spheres (offsets in their joint's frame).
+        if not chain.has_link(EE_FRAME):
             raise ConfigError(f"urdf_path: {path} has no frame {EE_FRAME!r}")
-        names, offsets, parents, radii, links = ["ee"], [], [], [0.0], [EE_FRAME]
-        frames = [ee]
+        j_ee, _, t_ee = chain.link_frame(EE_FRAME)
+        names, offsets, parents_p, radii, links = ["ee"], [t_ee], [j_ee], [0.0], [EE_FRAME]
         for k, s in enumerate(spheres):
-            if not model.existFrame(s.link):
+            if not chain.has_link(s.link):
                 raise ConfigError(f"spheres[{k}]: unknown link {s.link!r}")
             check_range(f"spheres[{k}].radius", s.radius, 0.0, low_open=True)
-            link = model.frames[model.getFrameId(s.link)]
-            place = link.placement * pin.SE3(np.eye(3), np.asarray(s.center, dtype=float))
-            frame = pin.Frame(f"sphere_{k}", link.parentJoint, place, pin.FrameType.OP_FRAME)
-            frames.append(model.addFrame(frame, False))
+            j, R, t = chain.link_frame(s.link)
+            parents_p.append(j)
+            offsets.append(R @ np.asarray(s.center, dtype=float) + t)
             names.append(f"sphere_{k}")
             radii.append(float(s.radius))
             links.append(s.link)
-        for fid in frames:
-            f = model.frames[fid]
-            parents.append(f.parentJoint)
-            offsets.append(f.placement.translation.copy())
-        self.pin_model = model
-        self._pin_data = model.createData()
-        self._frames = frames
-        self._point_joint = np.array(parents, dtype=int)
+        self._pin = None  # (model, data, frame ids): built by pin_model on first use
+        self._point_joint = np.array(parents_p, dtype=int)
         self._point_offset = np.array(offsets)
         self._point_support = support[self._point_joint]  # (P, 7)
         self.point_names = tuple(names)
@@ -323,7 +305,7 @@ class PandaModel(RobotModel):
         self.arm_points = np.flatnonzero(self._point_joint > 0)
         # Selectors on the flat frame blocks of _frames_flat: point positions and joint axes /
         # origins are single matrix products.
-        P = len(frames)
+        P = len(names)
         self._G_points = np.zeros((32, P))
         for k, (j, off) in enumerate(zip(self._point_joint, self._point_offset)):
             self._G_points[4 * j : 4 * j + 3, k] = off
@@ -334,6 +316,33 @@ class PandaModel(RobotModel):
             self._G_axes[4 * (i + 1) + 3, 7 + i] = 1.0
 
     # ------------------------------------------------------------------------------------------
+    @property
+    def pin_model(self):
+        """The reduced pinocchio model (7 joints; a frame ``sphere_k`` per sphere), built on
+        first use: the reference of :meth:`kinematics_reference` and of the tests. Nothing
+        else needs pinocchio (the constants come from :class:`~hipbi_ros.core.models.urdf.\
+UrdfChain`)."""
+        return self._pinocchio()[0]
+
+    def _pinocchio(self):
+        if self._pin is None:
+            import pinocchio as pin
+
+            full = pin.buildModelFromUrdf(self.urdf_path)
+            lock = [full.getJointId(n) for n in full.names[1:] if n not in ARM_JOINTS]
+            q_ref = pin.neutral(full)
+            for jid in lock:
+                q_ref[full.joints[jid].idx_q] = self.finger_opening
+            model = pin.buildReducedModel(full, lock, q_ref)
+            frames = [model.getFrameId(EE_FRAME)]
+            for k, s in enumerate(self._spheres):
+                link = model.frames[model.getFrameId(s.link)]
+                place = link.placement * pin.SE3(np.eye(3), np.asarray(s.center, dtype=float))
+                frames.append(model.addFrame(pin.Frame(
+                    f"sphere_{k}", link.parentJoint, place, pin.FrameType.OP_FRAME), False))
+            self._pin = (model, model.createData(), frames)
+        return self._pin
+
     @property
     def num_points(self) -> int:
         """Number of robot points P (end effector + spheres)."""
@@ -435,7 +444,7 @@ class PandaModel(RobotModel):
         import pinocchio as pin
 
         q, qd = self.check_state(q, qd)
-        model, data = self.pin_model, self._pin_data
+        model, data, frames = self._pinocchio()
         K, P = q.shape[0], self.num_points
         pts = np.empty((K, P, 3))
         J = np.empty((K, P, 3, 7))
@@ -446,7 +455,7 @@ class PandaModel(RobotModel):
             pin.forwardKinematics(model, data, q[k], qd[k], zero)
             pin.computeJointJacobians(model, data, q[k])
             pin.updateFramePlacements(model, data)
-            for i, fid in enumerate(self._frames):
+            for i, fid in enumerate(frames):
                 pts[k, i] = data.oMf[fid].translation
                 J[k, i] = pin.getFrameJacobian(model, data, fid, lwa)[:3]
                 acc[k, i] = pin.getFrameClassicalAcceleration(model, data, fid, lwa).linear
@@ -467,15 +476,14 @@ class PandaModel(RobotModel):
         if q.ndim != 2 or q.shape[1] != 7:
             raise ShapeError(f"q: expected shape (K, 7), got {q.shape}")
         check_finite("q", q)
-        model = self.pin_model
-        ids = []
+        placed = []
         for name in frames:
-            if not model.existFrame(name):
+            if not self._chain.has_link(name):
                 raise ConfigError(f"frames: unknown frame {name!r}")
-            ids.append(model.getFrameId(name))
-        jp = np.array([model.frames[f].parentJoint for f in ids])
-        Rp = np.array([model.frames[f].placement.rotation for f in ids])
-        tp = np.array([model.frames[f].placement.translation for f in ids])
+            placed.append(self._chain.link_frame(name))
+        jp = np.array([f[0] for f in placed], dtype=int)
+        Rp = np.array([f[1] for f in placed])
+        tp = np.array([f[2] for f in placed])
         R, o = self.joint_frames(q)
         pos = o[:, jp] + np.einsum("klij,lj->kli", R[:, jp], tp)
         rot = R[:, jp] @ Rp
