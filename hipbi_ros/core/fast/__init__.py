@@ -54,7 +54,8 @@ def env_enabled() -> bool:
     return os.environ.get(ENV_SWITCH, "1").strip().lower() not in ("0", "false", "no", "off")
 
 
-def warm_up(parallel: bool = False, which: Optional[str] = None) -> float:
+def warm_up(parallel: bool = False, which: Optional[str] = None,
+            rollout: bool = True) -> float:
     """Compile or load every kernel now, on tiny inputs; returns the seconds it took.
 
     A no-op returning 0.0 when numba is not importable. Nodes call it at start-up.
@@ -62,6 +63,7 @@ def warm_up(parallel: bool = False, which: Optional[str] = None) -> float:
     Args:
         parallel: also the multi-threaded rollout (planners with ``threads > 1``).
         which: ``"panda"`` or ``"planar"``: only that robot's kernels; None: all.
+        rollout: also the planner's rollout kernels (False: the controller's tick only).
     """
     if not available():
         return 0.0
@@ -75,7 +77,7 @@ def warm_up(parallel: bool = False, which: Optional[str] = None) -> float:
 
     warm_up_limiter()  # every controller's command limiter
     if which in (None, "panda"):
-        warm_up_kernels(parallel)
+        warm_up_kernels(parallel, rollout)
     if which in (None, "planar"):
-        warm_up_planar_kernels()
+        warm_up_planar_kernels(rollout)
     return time.perf_counter() - t0

@@ -527,12 +527,14 @@ def _tiny_path() -> PandaFastPath:
     return path
 
 
-def warm_up_kernels(parallel: bool = False) -> None:
+def warm_up_kernels(parallel: bool = False, rollout: bool = True) -> None:
     """Compile (or load from the cache) every kernel entry point on a tiny problem.
 
     Args:
         parallel: also the multi-threaded rollout (slower to compile; only planners with
             ``threads > 1`` use it).
+        rollout: also the planner's rollout and clearance kernels (False: a controller's
+            tick only, whose process then does not hold their machine code).
     """
     path = _tiny_path()
     q, qd = np.full((1, 7), 0.1), np.full((1, 7), 0.2)
@@ -541,6 +543,8 @@ def warm_up_kernels(parallel: bool = False) -> None:
     beta = np.full((1, 7), 1.0 / 7)
     path.step(q, qd, path._warm_ctx, beta, 1e-6, True)
     path.action(q, qd, path._warm_ctx, beta, 1e-6)
+    if not rollout:
+        return
     from hipbi_ros.core.rollout import forecast
 
     fc = forecast(path._warm_ctx, 2, 0.1, 2)

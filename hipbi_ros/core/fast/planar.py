@@ -360,10 +360,10 @@ def planar_rollout_world(fc) -> Optional[PlanarRolloutWorld]:
                               _f64(box_c), first[6], first[7])
 
 
-def warm_up_planar_kernels() -> None:
+def warm_up_planar_kernels(rollout: bool = True) -> None:
     """Compile (or load from the cache) the planar kernels' entry points on a tiny problem:
-    every expert kind once, the pull-backs alone, the fused step (with the logdet), the
-    compiled rollout and its clearance."""
+    every expert kind once, the pull-backs alone, the fused step (with the logdet), and (with
+    ``rollout``, a planner's) the compiled rollout and its clearance."""
     from hipbi_ros.core.rollout import forecast
     from hipbi_ros.core.types import Boxes, Context, Spheres
 
@@ -376,6 +376,8 @@ def warm_up_planar_kernels() -> None:
     path.pullbacks_at(path.kinematics(q, qd), ctx)
     beta = np.full((1, 5), 0.2)
     path.step(q, qd, ctx, beta, 1e-6, True)
+    if not rollout:
+        return
     fc = forecast(ctx, 2, 1.0, 2)
     out = path.rollout(q, qd, path.rollout_world(fc), beta[:, None], 2, 0.5, 2, 1e-6, True)
     path.clearance(out[2], path.radii, fc)
