@@ -53,6 +53,7 @@ from hipbi_ros.nodes import conversions as conv
 from hipbi_ros.nodes import qos, topics
 from hipbi_ros.nodes.inputs import WorldInputs, workspace_dim
 from hipbi_ros.nodes.lifecycle import (
+    FastInput,
     create_or_exit,
     init_or_exit,
     install_stop_handlers,
@@ -80,10 +81,14 @@ class Controller(Node):
         self.stop_requested = 0.0  # monotonic time of the stop request (0: none)
         self.stopped = threading.Event()
         self.configure(self.params.scenario)
-        warm_up_policy(self, self.policy)
+        warm_up_policy(self, self.policy, rollout=False)  # no rollouts here: less memory
         p = self.params
+        # Joint states wait in a wait set of their own (a thread; see FastInput): the main
+        # executor's wait-set rebuild no longer precedes every state's callback.
+        self.state_input = FastInput(self, p["controller.executor"], log_errors(self))
         self.inputs = WorldInputs(self, self.model.joint_names, self.dim, self.ts,
-                                  floor_height(p.values), self.limits, self.safety)
+                                  floor_height(p.values), self.limits, self.safety,
+                                  state_input=self.state_input)
         self.temperatures = None
         self.create_subscription(JointState, topics.TEMPERATURES, self.temperatures_callback,
                                  qos.PLAN_SUB,
@@ -105,6 +110,7 @@ class Controller(Node):
         if p["controller.tick_on_state"]:
             self.inputs.on_state = self.loop.tick_inline
         self.loop.start()
+        self.state_input.start()
         self.get_logger().info(
             f"controller: {p['scenario']} at {p['controller.rate']:g} Hz, "
             f"{p['controller.command_mode']} commands on {self.command_topic}, "
@@ -224,15 +230,16 @@ class Controller(Node):
                 self.finish_stop()
 
     def publish(self, q, qd, a, stamp: int) -> None:
-        """Reference (model units -> per second) and command of one tick."""
+        """Command, then reference (model units -> per second), of one tick: the command
+        is what the robot waits for."""
         ts = self.ts
-        self.reference_pub.publish(conv.reference_msg(
-            self.model.joint_names, q, qd * ts, a * ts * ts, stamp, self.dt))
         cmd = Float64MultiArray()
         cmd.layout.dim = [MultiArrayDimension(
             label=",".join(self.model.joint_names), size=self.model.dof, stride=self.model.dof)]
         cmd.data = conv.float64_array(qd * ts if self.mode == "velocity" else q)
         self.command_pub.publish(cmd)
+        self.reference_pub.publish(conv.reference_msg(
+            self.model.joint_names, q, qd * ts, a * ts * ts, stamp, self.dt))
 
     def finish_stop(self) -> None:
         """The last command: zero velocity (velocity mode) or the reached position."""
@@ -289,6 +296,8 @@ class Controller(Node):
             level=LEVEL[mode], message=mode.value))
 
     def destroy_node(self):
+        if hasattr(self, "state_input"):
+            self.state_input.stop()
         if hasattr(self, "loop"):
             self.loop.stop()
         super().destroy_node()

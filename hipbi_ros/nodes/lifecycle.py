@@ -147,19 +147,90 @@ def shutting_down(timeout: float = 0.5) -> bool:
     return True
 
 
-def make_executor(kind: str):
+def make_executor(kind: str, context=None):
     """An rclpy executor: ``events`` (``rclpy.experimental.EventsExecutor``, which dispatches
     from C++ and skips the Python wait-set rebuild of every ``spin_once``) or ``single``
-    (``SingleThreadedExecutor``)."""
+    (``SingleThreadedExecutor``); on ``context`` (None: the default context)."""
     if kind == "events":
         from rclpy.experimental import EventsExecutor
 
-        return EventsExecutor()
+        return EventsExecutor(context=context)
     if kind == "single":
         from rclpy.executors import SingleThreadedExecutor
 
-        return SingleThreadedExecutor()
+        return SingleThreadedExecutor(context=context)
     raise ValueError(f"executor: {kind!r} is not one of 'events', 'single'")
+
+
+class FastInput:
+    """A hidden helper node with its own executor thread, for one latency-critical input.
+
+    rclpy's ``SingleThreadedExecutor`` rebuilds its wait set from every entity of its nodes on
+    each ``spin_once``: for the controller (5 subscriptions, 4 publishers, 7 parameter
+    services, a timer, 18 QoS event handlers) that cost more than the tick itself, and each
+    joint state paid it before its callback ran. Subscriptions made on :attr:`node` are
+    waited on by a thread of their own, whose wait set holds just them.
+
+    The helper node is hidden (``_<owner>_input``, not in ``ros2 node list``) and takes no
+    command-line arguments of its own; :meth:`topic` resolves a name with the owner's
+    remappings, so ``-r joint_states:=...`` on the owner still applies.
+
+    Args:
+        owner: the node whose input this is (its context, namespace and remappings).
+        kind: executor kind (:func:`make_executor`).
+        on_error: called with an exception a callback raised (the thread goes on).
+    """
+
+    def __init__(self, owner, kind: str = "single", on_error: Callable = None):
+        import threading
+
+        self.owner = owner
+        self.node = rclpy.create_node(
+            f"_{owner.get_name()}_input", namespace=owner.get_namespace(),
+            context=owner.context, use_global_arguments=False,
+            start_parameter_services=False, enable_rosout=False)
+        self.executor = make_executor(kind, owner.context)
+        self.executor.add_node(self.node)
+        self.on_error = on_error
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name=self.node.get_name(),
+                                        daemon=True)
+
+    def topic(self, name: str) -> str:
+        """``name`` resolved as the owner would (namespace and remappings): absolute."""
+        return self.owner.resolve_topic_name(name)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _spin(self) -> None:
+        from rclpy.executors import ExternalShutdownException
+
+        while not self._stop.is_set() and self.owner.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except (ExternalShutdownException, KeyboardInterrupt):
+                break
+            except Exception as e:  # noqa: BLE001 - shut down mid-take, or a callback bug
+                if not self.owner.context.ok() or self._stop.is_set():
+                    break
+                if self.on_error is not None:
+                    self.on_error(e)
+
+    def stop(self, timeout: float = 1.0) -> None:
+        """End the thread, then destroy the helper node (idempotent)."""
+        import threading
+
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
+        if self.node is not None:
+            try:
+                self.executor.shutdown(timeout_sec=0.5)
+            except Exception:  # noqa: BLE001 - context already gone
+                pass
+            self.node.destroy_node()
+            self.node = None
 
 
 def spin_node(name: str, factory: Callable, args=None) -> None:
@@ -182,9 +253,10 @@ def spin_node(name: str, factory: Callable, args=None) -> None:
         rclpy.try_shutdown()
 
 
-def warm_up_policy(node, policy) -> None:
+def warm_up_policy(node, policy, rollout: bool = True) -> None:
     """Compile (or load from numba's cache) the policy's kernels before the first tick or
-    plan, so that no tick pays for it; log which path serves the policy and what it cost."""
+    plan, so that no tick pays for it; log which path serves the policy and what it cost.
+    ``rollout``: also the planner's rollout kernels (False: a controller)."""
     from hipbi_ros.core import fast
 
     if policy.fast_path() is None:
@@ -195,5 +267,5 @@ def warm_up_policy(node, policy) -> None:
     which = "panda" if isinstance(policy.fast_path(), PandaFastPath) else "planar"
     node.get_logger().info(f"policy: compiled path; loading its kernels (the first start of "
                            f"a new install compiles them: up to a minute)")
-    seconds = fast.warm_up(which=which)
+    seconds = fast.warm_up(which=which, rollout=rollout)
     node.get_logger().info(f"policy: compiled path, kernels ready in {seconds:.2f} s")
