@@ -53,7 +53,6 @@ from hipbi_ros.nodes import conversions as conv
 from hipbi_ros.nodes import qos, topics
 from hipbi_ros.nodes.inputs import WorldInputs, workspace_dim
 from hipbi_ros.nodes.lifecycle import (
-    FastInput,
     create_or_exit,
     init_or_exit,
     install_stop_handlers,
@@ -83,12 +82,8 @@ class Controller(Node):
         self.configure(self.params.scenario)
         warm_up_policy(self, self.policy, rollout=False)  # no rollouts here: less memory
         p = self.params
-        # Joint states wait in a wait set of their own (a thread; see FastInput): the main
-        # executor's wait-set rebuild no longer precedes every state's callback.
-        self.state_input = FastInput(self, p["controller.executor"], log_errors(self))
         self.inputs = WorldInputs(self, self.model.joint_names, self.dim, self.ts,
-                                  floor_height(p.values), self.limits, self.safety,
-                                  state_input=self.state_input)
+                                  floor_height(p.values), self.limits, self.safety)
         self.temperatures = None
         self.create_subscription(JointState, topics.TEMPERATURES, self.temperatures_callback,
                                  qos.PLAN_SUB,
@@ -110,7 +105,6 @@ class Controller(Node):
         if p["controller.tick_on_state"]:
             self.inputs.on_state = self.loop.tick_inline
         self.loop.start()
-        self.state_input.start()
         self.get_logger().info(
             f"controller: {p['scenario']} at {p['controller.rate']:g} Hz, "
             f"{p['controller.command_mode']} commands on {self.command_topic}, "
@@ -296,8 +290,6 @@ class Controller(Node):
             level=LEVEL[mode], message=mode.value))
 
     def destroy_node(self):
-        if hasattr(self, "state_input"):
-            self.state_input.stop()
         if hasattr(self, "loop"):
             self.loop.stop()
         super().destroy_node()

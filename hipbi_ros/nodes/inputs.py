@@ -40,13 +40,11 @@ class WorldInputs:
         limits: the robot's hard limits (model units) for the joint-state plausibility check;
             None: no check.
         config: clock tolerance and obstacle timeout (defaults of SafetyConfig if None).
-        state_input: a :class:`~hipbi_ros.nodes.lifecycle.FastInput` to take the joint
-            states on (its own thread; the controller); None: on ``node`` like the rest.
     """
 
     def __init__(self, node, joint_names, dim: int, time_scale: float,
                  floor_height: Optional[float] = None, limits: Optional[Limits] = None,
-                 config: Optional[SafetyConfig] = None, state_input=None):
+                 config: Optional[SafetyConfig] = None):
         self.node = node
         self.joint_names = list(joint_names)
         self.dim = dim
@@ -72,16 +70,9 @@ class WorldInputs:
         self.last_rejection = {}
         self._cache_key, self._cache = None, None
         sub = node.create_subscription
-        if state_input is None:
-            state_sub = sub(JointState, topics.JOINT_STATES, self.joint_state_callback,
-                            qos.STATE_SUB,
-                            event_callbacks=qos.event_callbacks(node, topics.JOINT_STATES))
-        else:
-            state_sub = state_input.node.create_subscription(
-                JointState, state_input.topic(topics.JOINT_STATES), self.joint_state_callback,
-                qos.STATE_SUB, event_callbacks=qos.event_callbacks(node, topics.JOINT_STATES))
         self._subs = [
-            state_sub,
+            sub(JointState, topics.JOINT_STATES, self.joint_state_callback, qos.STATE_SUB,
+                event_callbacks=qos.event_callbacks(node, topics.JOINT_STATES)),
             sub(PointCloud2, topics.GOAL, self.goal_callback, qos.WORLD_SUB,
                 event_callbacks=qos.event_callbacks(node, topics.GOAL)),
             sub(PointCloud2, topics.SPHERES, self.spheres_callback, qos.WORLD_SUB,

@@ -147,90 +147,19 @@ def shutting_down(timeout: float = 0.5) -> bool:
     return True
 
 
-def make_executor(kind: str, context=None):
+def make_executor(kind: str):
     """An rclpy executor: ``events`` (``rclpy.experimental.EventsExecutor``, which dispatches
     from C++ and skips the Python wait-set rebuild of every ``spin_once``) or ``single``
-    (``SingleThreadedExecutor``); on ``context`` (None: the default context)."""
+    (``SingleThreadedExecutor``)."""
     if kind == "events":
         from rclpy.experimental import EventsExecutor
 
-        return EventsExecutor(context=context)
+        return EventsExecutor()
     if kind == "single":
         from rclpy.executors import SingleThreadedExecutor
 
-        return SingleThreadedExecutor(context=context)
+        return SingleThreadedExecutor()
     raise ValueError(f"executor: {kind!r} is not one of 'events', 'single'")
-
-
-class FastInput:
-    """A hidden helper node with its own executor thread, for one latency-critical input.
-
-    rclpy's ``SingleThreadedExecutor`` rebuilds its wait set from every entity of its nodes on
-    each ``spin_once``: for the controller (5 subscriptions, 4 publishers, 7 parameter
-    services, a timer, 18 QoS event handlers) that cost more than the tick itself, and each
-    joint state paid it before its callback ran. Subscriptions made on :attr:`node` are
-    waited on by a thread of their own, whose wait set holds just them.
-
-    The helper node is hidden (``_<owner>_input``, not in ``ros2 node list``) and takes no
-    command-line arguments of its own; :meth:`topic` resolves a name with the owner's
-    remappings, so ``-r joint_states:=...`` on the owner still applies.
-
-    Args:
-        owner: the node whose input this is (its context, namespace and remappings).
-        kind: executor kind (:func:`make_executor`).
-        on_error: called with an exception a callback raised (the thread goes on).
-    """
-
-    def __init__(self, owner, kind: str = "single", on_error: Callable = None):
-        import threading
-
-        self.owner = owner
-        self.node = rclpy.create_node(
-            f"_{owner.get_name()}_input", namespace=owner.get_namespace(),
-            context=owner.context, use_global_arguments=False,
-            start_parameter_services=False, enable_rosout=False)
-        self.executor = make_executor(kind, owner.context)
-        self.executor.add_node(self.node)
-        self.on_error = on_error
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, name=self.node.get_name(),
-                                        daemon=True)
-
-    def topic(self, name: str) -> str:
-        """``name`` resolved as the owner would (namespace and remappings): absolute."""
-        return self.owner.resolve_topic_name(name)
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def _spin(self) -> None:
-        from rclpy.executors import ExternalShutdownException
-
-        while not self._stop.is_set() and self.owner.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except (ExternalShutdownException, KeyboardInterrupt):
-                break
-            except Exception as e:  # noqa: BLE001 - shut down mid-take, or a callback bug
-                if not self.owner.context.ok() or self._stop.is_set():
-                    break
-                if self.on_error is not None:
-                    self.on_error(e)
-
-    def stop(self, timeout: float = 1.0) -> None:
-        """End the thread, then destroy the helper node (idempotent)."""
-        import threading
-
-        self._stop.set()
-        if self._thread.is_alive() and threading.current_thread() is not self._thread:
-            self._thread.join(timeout)
-        if self.node is not None:
-            try:
-                self.executor.shutdown(timeout_sec=0.5)
-            except Exception:  # noqa: BLE001 - context already gone
-                pass
-            self.node.destroy_node()
-            self.node = None
 
 
 def spin_node(name: str, factory: Callable, args=None) -> None:
