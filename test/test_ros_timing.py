@@ -154,3 +154,30 @@ def test_a_slower_state_stream_keeps_the_loop_rate():
         assert loop.inline_ticks >= 9
     finally:
         loop.stop()
+
+
+def test_a_long_inline_tick_is_not_followed_by_a_loop_tick():
+    """A state stream at the rate whose ticks take 70% of a period: the loop's deadline
+    (1 + STATE_SLACK periods after the previous tick) passes while the next state's tick
+    still runs in the caller. The loop must re-phase to that tick, not tick right after it
+    (it did: about one extra tick per state, half a period after it)."""
+    ticks = []
+    loop = DeadlineLoop(1.0 / PERIOD, lambda: None, "test-loop")
+
+    def slow():
+        ticks.append((time.monotonic(), threading.current_thread().name))
+        if threading.current_thread().name != "test-loop":
+            time.sleep(0.7 * PERIOD)
+
+    loop.fn = slow
+    loop.start()
+    try:
+        t0 = time.monotonic() + PERIOD
+        for k in range(20):
+            time.sleep(max(0.0, t0 + k * PERIOD - time.monotonic()))
+            loop.tick_inline()
+        own = [t for t, who in ticks if who == "test-loop" and t0 + PERIOD < t]
+        assert loop.inline_ticks >= 19, f"only {loop.inline_ticks} of 20 states ticked inline"
+        assert len(own) <= 1, f"the loop added {len(own)} ticks to 20 on-time states"
+    finally:
+        loop.stop()

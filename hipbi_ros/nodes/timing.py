@@ -52,6 +52,7 @@ class DeadlineLoop:
         self._tick_lock = threading.Lock()
         self._last_start = -float("inf")
         self._rephased = False
+        self._kicked = False  # kick() called (a wake-up of the loop without it is stale)
         self._early = None
         self._last_call = None  # time of the last tick_inline call
         self._stream = None  # smoothed period of the tick_inline calls [s]
@@ -76,6 +77,7 @@ class DeadlineLoop:
         (like ros2_control's read - update - write), not up to one period later. A kick less
         than half a period after the last tick is deferred to the next deadline.
         """
+        self._kicked = True
         self._kick.set()
 
     def tick_inline(self) -> bool:
@@ -130,10 +132,15 @@ class DeadlineLoop:
                 break
             with self._tick_lock:
                 started = time.monotonic()
-                if started - self._last_start >= 0.5 * self.period:
+                if self._rephased:
+                    # An inline tick ran while this deadline came due (it held the lock, or
+                    # its kick is still on its way): that was this tick; re-phase to it.
+                    self._rephased = False
+                    deadline = self._inline_deadline()
+                elif started - self._last_start >= 0.5 * self.period:
                     self._call(started)
                     deadline += self.period
-                else:  # an inline tick came just before this deadline: it was this tick
+                else:  # a tick came just before this deadline: it was this tick
                     deadline = self._inline_deadline()
             delay = deadline - time.monotonic()
             if delay > 0:
@@ -162,9 +169,10 @@ class DeadlineLoop:
     def _wait_kick(self, deadline: float):
         """Sleep until ``deadline``. Returns None at the deadline (tick then); the time to
         tick at after a kick that came at least half a period after the last tick (now).
-        After an inline tick or an early inline kick it re-phases (no tick now) and waits on. An
-        earlier kick keeps the schedule (the state waits at most one period), so that kicks
-        never add ticks beyond about ``rate``."""
+        After an inline tick or an early inline kick it re-phases (no tick now) and waits on;
+        a wake-up whose cause :meth:`_run` already handled is ignored. An earlier kick keeps
+        the schedule (the state waits at most one period), so that kicks never add ticks
+        beyond about ``rate``."""
         while True:
             delay = deadline - time.monotonic()
             if delay <= 0 or not self._kick.wait(delay):
@@ -179,6 +187,9 @@ class DeadlineLoop:
             early, self._early = self._early, None
             if early is not None:
                 deadline = early + self.period * (1.0 + self.STATE_SLACK)
+                continue
+            kicked, self._kicked = self._kicked, False
+            if not kicked:  # the wake-up of an inline tick that _run already re-phased to
                 continue
             now = time.monotonic()
             if now - self._last_start >= 0.5 * self.period:
