@@ -145,3 +145,46 @@ def test_temperatures_below_the_scenario_floor_are_rejected_naming_the_expert():
     ok = JointState(name=names, position=[0.6, 0.05, 0.35], velocity=[1.0, 1.0, 1.0])
     assert conv.temperatures_from_msg(ok, names, beta_floor=0.05).beta[1] == pytest.approx(0.05)
 
+
+
+def test_the_controllers_inputs_come_through_its_input_thread_with_its_remapping():
+    """Every subscription of the controller sits on its hidden input node (InputNode), taken
+    by that node's own thread; a remapping given to the controller applies to them, and the
+    helper has no services and no QoS event handlers (nothing else in its wait set)."""
+    import time
+
+    from sensor_msgs.msg import JointState
+
+    from hipbi_ros.nodes.controller import Controller
+
+    rclpy.init(args=["--ros-args", "-p", "scenario:=maze", "-r",
+                     "controller:joint_states:=/arm/joint_states"])
+    node = pub_node = None
+    try:
+        node = Controller()
+        hidden = node.input.node
+        assert hidden.get_name() == "_controller_input"
+        topics = sorted(s.topic_name for s in hidden.subscriptions)
+        assert topics == ["/arm/joint_states", "/hipbi/temperatures", "/world/boxes",
+                          "/world/goal", "/world/spheres"], topics
+        assert not list(node.subscriptions)  # the controller node keeps none of its own
+        assert not list(hidden.services) and not list(hidden.waitables)
+        pub_node = rclpy.create_node("test_arm_driver")
+        pub = pub_node.create_publisher(JointState, "/arm/joint_states", 10)
+        plain = pub_node.create_publisher(JointState, "/joint_states", 10)
+        names = list(node.model.joint_names)
+        t_end = time.monotonic() + 10.0
+        while node.inputs.state_count == 0 and time.monotonic() < t_end:
+            now = pub_node.get_clock().now().nanoseconds
+            plain.publish(conv.joint_state_msg(names, np.zeros(2), np.zeros(2), now))
+            pub.publish(conv.joint_state_msg(names, np.array([0.5, -0.25]), np.zeros(2), now))
+            time.sleep(0.02)  # nobody spins the controller node: its input thread takes it
+        assert node.inputs.state_count > 0
+        np.testing.assert_array_equal(node.inputs.state.q, [0.5, -0.25])
+    finally:
+        if pub_node is not None:
+            pub_node.destroy_node()
+        if node is not None:
+            node.destroy_node()
+            assert node.input.node is None  # stopped and destroyed with the controller
+        rclpy.try_shutdown()

@@ -53,6 +53,7 @@ from hipbi_ros.nodes import conversions as conv
 from hipbi_ros.nodes import qos, topics
 from hipbi_ros.nodes.inputs import WorldInputs, workspace_dim
 from hipbi_ros.nodes.lifecycle import (
+    InputNode,
     create_or_exit,
     init_or_exit,
     install_stop_handlers,
@@ -82,12 +83,15 @@ class Controller(Node):
         self.configure(self.params.scenario)
         warm_up_policy(self, self.policy, rollout=False)  # no rollouts here: less memory
         p = self.params
+        # Every input is taken by a thread of its own, on a hidden helper node (InputNode):
+        # this node's executor no longer rebuilds its whole wait set before each state.
+        self.input = InputNode(self, p["controller.executor"], log_errors(self, "input callback"))
         self.inputs = WorldInputs(self, self.model.joint_names, self.dim, self.ts,
-                                  floor_height(p.values), self.limits, self.safety)
+                                  floor_height(p.values), self.limits, self.safety,
+                                  input_node=self.input)
         self.temperatures = None
-        self.create_subscription(JointState, topics.TEMPERATURES, self.temperatures_callback,
-                                 qos.PLAN_SUB,
-                                 event_callbacks=qos.event_callbacks(self, topics.TEMPERATURES))
+        self.input.subscribe(JointState, topics.TEMPERATURES, self.temperatures_callback,
+                             qos.PLAN_SUB)
         self.reference_pub = self.create_publisher(
             JointTrajectory, topics.REFERENCE, qos.STREAM_PUB,
             event_callbacks=qos.event_callbacks(self, topics.REFERENCE, True))
@@ -105,6 +109,7 @@ class Controller(Node):
         if p["controller.tick_on_state"]:
             self.inputs.on_state = self.loop.tick_inline
         self.loop.start()
+        self.input.start()
         self.get_logger().info(
             f"controller: {p['scenario']} at {p['controller.rate']:g} Hz, "
             f"{p['controller.command_mode']} commands on {self.command_topic}, "
@@ -290,6 +295,8 @@ class Controller(Node):
             level=LEVEL[mode], message=mode.value))
 
     def destroy_node(self):
+        if hasattr(self, "input"):
+            self.input.stop()
         if hasattr(self, "loop"):
             self.loop.stop()
         super().destroy_node()

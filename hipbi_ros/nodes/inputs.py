@@ -40,11 +40,13 @@ class WorldInputs:
         limits: the robot's hard limits (model units) for the joint-state plausibility check;
             None: no check.
         config: clock tolerance and obstacle timeout (defaults of SafetyConfig if None).
+        input_node: an :class:`~hipbi_ros.nodes.lifecycle.InputNode` to subscribe on (its
+            own thread: the controller); None: on ``node``, with QoS event logging.
     """
 
     def __init__(self, node, joint_names, dim: int, time_scale: float,
                  floor_height: Optional[float] = None, limits: Optional[Limits] = None,
-                 config: Optional[SafetyConfig] = None):
+                 config: Optional[SafetyConfig] = None, input_node=None):
         self.node = node
         self.joint_names = list(joint_names)
         self.dim = dim
@@ -69,16 +71,17 @@ class WorldInputs:
         self.rejected = Counter()
         self.last_rejection = {}
         self._cache_key, self._cache = None, None
-        sub = node.create_subscription
+        if input_node is not None:
+            sub = input_node.subscribe
+        else:
+            def sub(msg_type, topic, callback, profile):
+                return node.create_subscription(msg_type, topic, callback, profile,
+                                                event_callbacks=qos.event_callbacks(node, topic))
         self._subs = [
-            sub(JointState, topics.JOINT_STATES, self.joint_state_callback, qos.STATE_SUB,
-                event_callbacks=qos.event_callbacks(node, topics.JOINT_STATES)),
-            sub(PointCloud2, topics.GOAL, self.goal_callback, qos.WORLD_SUB,
-                event_callbacks=qos.event_callbacks(node, topics.GOAL)),
-            sub(PointCloud2, topics.SPHERES, self.spheres_callback, qos.WORLD_SUB,
-                event_callbacks=qos.event_callbacks(node, topics.SPHERES)),
-            sub(PointCloud2, topics.BOXES, self.boxes_callback, qos.WORLD_SUB,
-                event_callbacks=qos.event_callbacks(node, topics.BOXES)),
+            sub(JointState, topics.JOINT_STATES, self.joint_state_callback, qos.STATE_SUB),
+            sub(PointCloud2, topics.GOAL, self.goal_callback, qos.WORLD_SUB),
+            sub(PointCloud2, topics.SPHERES, self.spheres_callback, qos.WORLD_SUB),
+            sub(PointCloud2, topics.BOXES, self.boxes_callback, qos.WORLD_SUB),
         ]
 
     def local_now(self) -> float:

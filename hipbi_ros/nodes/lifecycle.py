@@ -147,19 +147,112 @@ def shutting_down(timeout: float = 0.5) -> bool:
     return True
 
 
-def make_executor(kind: str):
+def make_executor(kind: str, context=None):
     """An rclpy executor: ``events`` (``rclpy.experimental.EventsExecutor``, which dispatches
     from C++ and skips the Python wait-set rebuild of every ``spin_once``) or ``single``
-    (``SingleThreadedExecutor``)."""
+    (``SingleThreadedExecutor``); on ``context`` (None: the default context)."""
     if kind == "events":
         from rclpy.experimental import EventsExecutor
 
-        return EventsExecutor()
+        return EventsExecutor(context=context)
     if kind == "single":
         from rclpy.executors import SingleThreadedExecutor
 
-        return SingleThreadedExecutor()
+        return SingleThreadedExecutor(context=context)
     raise ValueError(f"executor: {kind!r} is not one of 'events', 'single'")
+
+
+class InputNode:
+    """A hidden helper node that takes a node's subscriptions, spun by a thread of its own.
+
+    rclpy's ``SingleThreadedExecutor`` rebuilds its wait set in Python from every entity of
+    its nodes on each ``spin_once``. For the controller (5 subscriptions, 4 publishers, 8
+    services, a timer and 18 QoS event handlers) that cost more CPU per joint state than
+    the callback and the tick together (measured in process at 1 kHz: 440 us of executor
+    time per state, 290 us without the event handlers). Here every input waits in a wait
+    set of its own: the subscriptions and nothing else. The owner keeps its parameters,
+    services, timers and publishers on its own executor, which then wakes about once a
+    second, so the two threads rarely contend for the GIL.
+
+    The subscriptions get no QoS event handlers: a best-effort, volatile subscriber with
+    default deadline and liveliness (every subscriber of this stack, :mod:`qos`) is
+    compatible with any publisher, so rclpy's incompatible-QoS handlers could never fire.
+
+    The helper node is hidden (``_<owner>_input``: not in ``ros2 node list``; ``ros2 topic
+    info -v`` shows it as the subscriber) and takes no command-line arguments of its own;
+    :meth:`subscribe` resolves a topic with the owner's namespace and remappings, so ``-r
+    joint_states:=...`` given to the owner still applies.
+
+    Args:
+        owner: the node whose inputs these are (its context, namespace and remappings).
+        kind: executor kind (:func:`make_executor`).
+        on_error: called with an exception a callback raised (the thread goes on).
+    """
+
+    def __init__(self, owner, kind: str = "single", on_error: Callable = None):
+        import threading
+
+        from rclpy.parameter import Parameter
+
+        self.owner = owner
+        self.node = rclpy.create_node(
+            f"_{owner.get_name()}_input", namespace=owner.get_namespace(),
+            context=owner.context, use_global_arguments=False,
+            start_parameter_services=False, enable_rosout=False,
+            parameter_overrides=[Parameter("start_type_description_service", value=False)])
+        # rclpy's own /parameter_events publisher on every node brings two QoS event
+        # handlers; nothing is published there, so they leave the wait set.
+        self._parked = list(self.node.waitables)  # given back before destroy_node
+        for w in self._parked:
+            self.node.remove_waitable(w)
+        self.executor = make_executor(kind, owner.context)
+        self.executor.add_node(self.node)
+        self.on_error = on_error
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name=self.node.get_name(),
+                                        daemon=True)
+
+    def subscribe(self, msg_type, topic: str, callback: Callable, qos_profile):
+        """A subscription to ``topic`` (resolved as the owner would) on the helper node."""
+        from rclpy.event_handler import SubscriptionEventCallbacks
+
+        return self.node.create_subscription(
+            msg_type, self.owner.resolve_topic_name(topic), callback, qos_profile,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _spin(self) -> None:
+        from rclpy.executors import ExternalShutdownException
+
+        while not self._stop.is_set() and self.owner.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except (ExternalShutdownException, KeyboardInterrupt):
+                break
+            except Exception as e:  # noqa: BLE001 - shut down mid-take, or a callback bug
+                if not self.owner.context.ok() or self._stop.is_set():
+                    break
+                if self.on_error is not None:
+                    self.on_error(e)
+
+    def stop(self, timeout: float = 1.0) -> None:
+        """End the thread, then destroy the helper node (idempotent)."""
+        import threading
+
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
+        if self.node is not None:
+            try:
+                self.executor.shutdown(timeout_sec=0.5)
+            except Exception:  # noqa: BLE001 - the context is already gone
+                pass
+            for w in self._parked:  # destroy_node removes them itself
+                self.node.add_waitable(w)
+            self.node.destroy_node()
+            self.node = None
 
 
 def spin_node(name: str, factory: Callable, args=None) -> None:

@@ -249,11 +249,12 @@ def age_ms(now_ns: int, stamp_ns: int) -> float:
     return float("inf") if not stamp_ns else (now_ns - stamp_ns) / 1e6
 
 
-def log_errors(node) -> Callable[[BaseException], None]:
-    """An ``on_error`` for :class:`DeadlineLoop` that logs the traceback (throttled)."""
+def log_errors(node, what: str = "loop tick") -> Callable[[BaseException], None]:
+    """An ``on_error`` for :class:`DeadlineLoop` (or an input thread: ``what``) that logs
+    the traceback (throttled)."""
 
     def on_error(_e):
-        node.get_logger().error(f"loop tick failed:\n{traceback.format_exc()}",
+        node.get_logger().error(f"{what} failed:\n{traceback.format_exc()}",
                                 throttle_duration_sec=2.0)
 
     return on_error
