@@ -62,11 +62,12 @@ NODE_PARAMETERS = {
         "period or a thread hand-over; a state under half a period after a tick waits for the "
         "next one."),
     "controller.executor": NodeParameter(
-        "single", "rclpy executor of the controller's message callbacks: 'single' "
-        "(SingleThreadedExecutor) or 'events' (rclpy's experimental EventsExecutor, "
-        "callbacks dispatched from C++: less per-message overhead, but in the network-cut "
-        "fault test its controller twice saw its own robot's state stream stall past "
-        "controller.state_timeout, 2 of 6 runs; 'single' 0 of 5).",
+        "single", "rclpy executor of the controller's input thread (its subscriptions, on "
+        "the hidden node _controller_input): 'single' (SingleThreadedExecutor) or 'events' "
+        "(rclpy's experimental EventsExecutor, callbacks dispatched from C++: less "
+        "per-message overhead, but in the network-cut fault test its controller twice saw "
+        "its own robot's state stream stall past controller.state_timeout, 2 of 6 runs, "
+        "measured before the input thread; 'single' 0 of 5).",
         choices=("single", "events")),
     "controller.command_mode": NodeParameter(
         "velocity", "what the command topic carries: integrated joint velocities or "
