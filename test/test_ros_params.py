@@ -188,3 +188,42 @@ def test_the_controllers_inputs_come_through_its_input_thread_with_its_remapping
             node.destroy_node()
             assert node.input.node is None  # stopped and destroyed with the controller
         rclpy.try_shutdown()
+
+
+def test_an_input_callback_that_raises_is_reported_and_the_input_thread_goes_on():
+    import time
+
+    from std_msgs.msg import String
+
+    from hipbi_ros.nodes.lifecycle import InputNode
+
+    rclpy.init(args=[])
+    owner = pub_node = inp = None
+    try:
+        owner = rclpy.create_node("test_owner")
+        errors, seen = [], []
+
+        def callback(msg):
+            seen.append(msg.data)
+            if msg.data == "bad":
+                raise RuntimeError("callback bug")
+
+        inp = InputNode(owner, "single", errors.append)
+        inp.subscribe(String, "chatter", callback, 10)
+        inp.start()
+        pub_node = rclpy.create_node("test_talker")
+        pub = pub_node.create_publisher(String, "/chatter", 10)
+        t_end = time.monotonic() + 10.0
+        while "good" not in seen and time.monotonic() < t_end:
+            pub.publish(String(data="bad" if not errors else "good"))
+            time.sleep(0.02)
+        assert errors and isinstance(errors[0], RuntimeError), errors
+        assert "good" in seen  # still taking messages after the error
+    finally:
+        if inp is not None:
+            inp.stop()
+            inp.stop()  # idempotent
+        for n in (pub_node, owner):
+            if n is not None:
+                n.destroy_node()
+        rclpy.try_shutdown()

@@ -25,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import digamma, zeta
 
 from hipbi_ros.core.exceptions import ConcentrationError, ShapeError, SimplexError
 
@@ -67,19 +68,9 @@ def sample(alpha, size: int, rng: np.random.Generator, eps: float = 1e-12) -> np
     return g / g.sum(axis=1, keepdims=True)
 
 
-def digamma(x):
-    """``Psi(x)`` (scipy.special.digamma). scipy (~11 MB resident) is imported with the first
-    fit: the controller process, which never fits, does not load it."""
-    from scipy.special import digamma as psi
-
-    return psi(x)
-
-
 def trigamma(x):
     """``Psi'(x)`` = ``polygamma(1, x)`` = ``zeta(2, x)`` (scipy's own identity, to the bit),
     called as the ufunc: ``polygamma``'s Python wrapper costs ~5 us per call."""
-    from scipy.special import zeta
-
     return zeta(2.0, x)
 
 
