@@ -29,6 +29,11 @@ on the receiver's clock: steady time, or sim time under ``use_sim_time``):
   reached position (position mode) is published and the node exits 0.
 
 Stale obstacles are never dropped: they are held at their last predicted positions.
+
+Threads: every subscription sits on a hidden helper node (``_controller_input``,
+:class:`~hipbi_ros.nodes.lifecycle.InputNode`) spun by its own thread, so a joint state's
+callback (and the inline tick) does not wait for this node's executor, which serves the
+parameters, services and the diagnostics timer; the loop thread ticks when no state comes.
 """
 
 from __future__ import annotations
