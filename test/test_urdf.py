@@ -28,14 +28,16 @@ def _pin_reduced(opening):
 
 @pytest.mark.parametrize("opening", [0.0, 0.013, 0.04])
 def test_chain_constants_equal_pinocchio(opening):
+    """Joint placements bit for bit; link frames (fixed joints composed) to 1e-12."""
     model = _pin_reduced(opening)
     chain = UrdfChain(default_urdf_path(), ARM_JOINTS, opening)
     parents, R, t, axes = chain.chain()
     np.testing.assert_array_equal(parents, np.array(model.parents[1:]))
     for i in range(7):
         place = model.jointPlacements[i + 1]
-        np.testing.assert_allclose(R[i], place.rotation, atol=1e-12)
-        np.testing.assert_allclose(t[i], place.translation, atol=1e-12)
+        # Bit for bit (urdfdom's quaternion route): the benchmarks' episodes stay the same.
+        np.testing.assert_array_equal(R[i], place.rotation)
+        np.testing.assert_array_equal(t[i], place.translation)
         np.testing.assert_allclose(axes[i], [0.0, 0.0, 1.0], atol=0)  # every Panda joint: z
     # Every link (fingers at the locked opening included) in its joint's frame.
     links = {j.child for j in chain.joints.values()} | {"panda_link0"}
@@ -114,3 +116,12 @@ def test_frame_poses_equal_pinocchio():
             oMf = data.oMf[model.getFrameId(n)]
             np.testing.assert_allclose(pos[k, i], oMf.translation, atol=1e-12)
             np.testing.assert_allclose(rot[k, i], oMf.rotation, atol=1e-12)
+
+
+def test_robot_point_offsets_equal_pinocchio_bit_for_bit():
+    m = PandaModel()
+    model, _, frames = m._pinocchio()
+    offsets = np.array([model.frames[f].placement.translation for f in frames])
+    joints = np.array([model.frames[f].parentJoint for f in frames])
+    np.testing.assert_array_equal(offsets, m._point_offset)
+    np.testing.assert_array_equal(joints, m._point_joint)

@@ -18,6 +18,7 @@ link's frame is the world frame (index 0).
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from typing import Dict, Mapping, Sequence, Tuple, Union
@@ -41,13 +42,29 @@ class UrdfJoint:
 
 
 def rpy_matrix(rpy: Sequence[float]) -> np.ndarray:
-    """URDF roll-pitch-yaw: ``Rz(yaw) @ Ry(pitch) @ Rx(roll)``, (3, 3)."""
-    r, p, y = (float(v) for v in rpy)
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    """URDF roll-pitch-yaw, ``Rz(yaw) @ Ry(pitch) @ Rx(roll)``, (3, 3).
+
+    Computed the way urdfdom (pinocchio's URDF reader) does, through the unit quaternion
+    (``Rotation::setFromRPY``, normalised, then Eigen's ``toRotationMatrix``), so that the
+    placements equal pinocchio's bit for bit and the model's kinematics, hence every
+    benchmark episode, are the same as with the pinocchio-built constants."""
+    phi, the, psi = (float(v) / 2.0 for v in rpy)
+    sf, cf, st, ct, sp, cp = (math.sin(phi), math.cos(phi), math.sin(the), math.cos(the),
+                              math.sin(psi), math.cos(psi))
+    x = sf * ct * cp - cf * st * sp
+    y = cf * st * cp + sf * ct * sp
+    z = cf * ct * sp - sf * st * cp
+    w = cf * ct * cp + sf * st * sp
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    tx, ty, tz = 2.0 * x, 2.0 * y, 2.0 * z
+    twx, twy, twz = tx * w, ty * w, tz * w
+    txx, txy, txz = tx * x, ty * x, tz * x
+    tyy, tyz, tzz = ty * y, tz * y, tz * z
     return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
+        [1.0 - (tyy + tzz), txy - twz, txz + twy],
+        [txy + twz, 1.0 - (txx + tzz), tyz - twx],
+        [txz - twy, tyz + twx, 1.0 - (txx + tyy)],
     ])
 
 
