@@ -120,6 +120,20 @@ def test_compiled_rollout_and_cost_equal_the_reference(model, policies, world, N
     grown = TaskCost(margin=-0.1, points=idx, margin_growth=2.0, margin_growth_cap=0.1)
     share = grown.obstacle_collisions(tf, fast_r.clearance)
     np.testing.assert_allclose(share, grown.obstacle_collisions(tr), rtol=0.0, atol=1e-6)
+    # The one-pass compiled band: bit for bit the per-obstacle calls of the compiled
+    # clearance (also with a NaN point, which must not count), and what the planner scores.
+    one = grown.obstacle_collisions(tf, fast_r.clearance, fast_r.band_collisions)
+    np.testing.assert_array_equal(one, share)
+    nan_pts = tf.points.copy()
+    nan_pts[0, 3, idx[2]] = np.nan
+    tn = tf._replace(points=nan_pts)
+    np.testing.assert_array_equal(grown.obstacle_collisions(tn, fast_r.clearance,
+                                                            fast_r.band_collisions),
+                                  grown.obstacle_collisions(tn, fast_r.clearance))
+    np.testing.assert_array_equal(
+        grown(tf, clearance=fast_r.clearance, band=fast_r.band_collisions),
+        grown(tf, clearance=fast_r.clearance))
+    assert ref_r.band_collisions(tr.points, tr.radii, fc, idx, 0.0, *grown.bands(fc)) is None
     if world in ("moving", "no_spheres") and N == 64 and not at_limit:
         plain = dataclasses.replace(grown, margin_growth=0.0).obstacle_collisions(tr)
         assert plain.sum() < np.sum(share > 0) and share.sum() < share.size

@@ -292,7 +292,8 @@ class TaskCost:
             object.__setattr__(self, "pairs", tuple(map(tuple, arr.tolist())))
 
     def __call__(self, traj: Trajectory, clearance: Callable = trajectory_clearance,
-                 self_clearance: Callable = pair_clearance) -> np.ndarray:
+                 self_clearance: Callable = pair_clearance,
+                 band: Optional[Callable] = None) -> np.ndarray:
         """Cost of each rollout, (K,).
 
         Args:
@@ -303,10 +304,14 @@ class TaskCost:
             self_clearance: ``self_clearance(points, radii, pairs) -> (K, H)``, the signature
                 of :func:`pair_clearance` (the default, the reference); used when ``pairs``
                 is set.
+            band: ``band(points, radii, fc, idx, margin, g_sph, g_box) -> (K, H) or None``,
+                a one-pass :meth:`obstacle_collisions` with ``margin_growth`` (the planner
+                passes :meth:`PolicyRollout.band_collisions`); None: per obstacle with
+                ``clearance``.
         """
         fc = traj.forecast
         dist = np.linalg.norm(traj.points[:, :, self.point] - fc.goals[None], axis=-1)  # (K, H)
-        hit = self.obstacle_collisions(traj, clearance)
+        hit = self.obstacle_collisions(traj, clearance, band)
         if self.pairs is not None:
             hit = np.maximum(hit, self_clearance(traj.points, traj.radii, self.pairs)
                              < self.self_margin)
@@ -328,8 +333,8 @@ class TaskCost:
 
         return band(fc.sphere_velocities), band(fc.box_velocities)
 
-    def obstacle_collisions(self, traj: Trajectory,
-                            clearance: Callable = trajectory_clearance) -> np.ndarray:
+    def obstacle_collisions(self, traj: Trajectory, clearance: Callable = trajectory_clearance,
+                            band: Optional[Callable] = None) -> np.ndarray:
         """Share of a collision step of each look-ahead step, (K, H): bool (clearance <
         ``margin``) without ``margin_growth``, else in [0, 1] (see ``margin_growth``).
 
@@ -342,6 +347,10 @@ class TaskCost:
         if self.margin_growth == 0.0:
             return clearance(pts, radii, fc, idx) < self.margin
         g_sph, g_box = self.bands(fc)
+        if band is not None:
+            out = band(pts, radii, fc, idx, self.margin, g_sph, g_box)
+            if out is not None:
+                return out
         ms, mb = np.any(g_sph > 0.0, axis=0), np.any(g_box > 0.0, axis=0)  # moving ones
         H, d = fc.sphere_centers.shape[0], fc.sphere_centers.shape[-1]
         no_box = dict(box_centers=np.zeros((H, 0, d)), box_half=np.zeros((0, d)))
@@ -456,6 +465,14 @@ class PolicyRollout:
         if self._world is not None:
             return self._path.clearance(points, radii, fc, idx)
         return trajectory_clearance(points, radii, fc, idx)
+
+    def band_collisions(self, points, radii, fc: Forecast, idx, margin: float, g_sph, g_box):
+        """:meth:`TaskCost.obstacle_collisions` with bands, compiled in one pass when the
+        compiled rollout serves the world and the compiled path has it (the Panda's); None
+        otherwise (the cost then computes it with :meth:`clearance`)."""
+        if self._world is not None and hasattr(self._path, "band_collisions"):
+            return self._path.band_collisions(points, radii, fc, idx, margin, g_sph, g_box)
+        return None
 
     def self_clearance(self, points: np.ndarray, radii: np.ndarray, pairs) -> np.ndarray:
         """:func:`pair_clearance`, compiled when the compiled rollout serves the world and

@@ -36,8 +36,8 @@ from hipbi_ros.core.fast import experts as kx
 from hipbi_ros.core.fast.experts import all_pullbacks
 from hipbi_ros.core.fast.fused import panda_step
 from hipbi_ros.core.fast.kinematics import panda_kinematics
-from hipbi_ros.core.fast.rollout import (clearance, pair_clearance, panda_rollout,
-                                         panda_rollout_parallel)
+from hipbi_ros.core.fast.rollout import (band_collisions, clearance, pair_clearance,
+                                         panda_rollout, panda_rollout_parallel)
 from hipbi_ros.core.types import Kinematics, Pullback
 
 #: Expert class -> kernel kind. Exact classes only: a subclass may change the math.
@@ -473,6 +473,32 @@ class PandaFastPath:
                   fh is not None, 0.0 if fh is None else float(fh), out)
         return out
 
+    def band_collisions(self, points, radii, fc, idx, margin: float, g_sph, g_box):
+        """Compiled :meth:`~hipbi_ros.core.rollout.TaskCost.obstacle_collisions` with its
+        uncertainty bands ``g_sph`` (H, M), ``g_box`` (H, B) (:meth:`TaskCost.bands`), in
+        one pass; (K, H) shares. None when the inputs are not what the kernel takes (the
+        caller then computes it with :meth:`clearance`)."""
+        K, H, P = points.shape[:3]
+        sel = np.arange(P, dtype=np.int64) if idx is None else np.asarray(idx)
+        M, B = np.shape(fc.sphere_radii)[0], np.shape(fc.box_half)[0]
+        if (points.shape[-1] != 3 or np.shape(radii) != (P,) or sel.ndim != 1
+                or sel.dtype.kind not in "iu" or np.any((sel < -P) | (sel >= P))
+                or np.shape(fc.sphere_centers) != (H, M, 3)
+                or np.shape(fc.box_centers) != (H, B, 3)
+                or np.shape(g_sph) != (H, M) or np.shape(g_box) != (H, B)):
+            return None
+        sel = np.ascontiguousarray(sel % P, dtype=np.int64)
+        g_sph, g_box = _f64(g_sph), _f64(g_box)
+        fh = fc.floor_height
+        out = np.empty((K, H))
+        band_collisions(_f64(points), _f64(radii), sel, _f64(fc.sphere_centers),
+                        _f64(fc.sphere_radii), g_sph, np.any(g_sph > 0.0, axis=0),
+                        _f64(fc.box_centers), _f64(fc.box_half), g_box,
+                        np.any(g_box > 0.0, axis=0), fh is not None,
+                        0.0 if fh is None else float(fh), float(margin),
+                        np.empty(M + B), out)
+        return out
+
     def self_clearance(self, points, radii, pairs) -> np.ndarray:
         """Compiled :func:`~hipbi_ros.core.rollout.pair_clearance` of the sphere pairs
         ``pairs`` (Q, 2) of ``points`` (K, H, P, 3); returns (K, H) [m]."""
@@ -551,6 +577,8 @@ def warm_up_kernels(parallel: bool = False, rollout: bool = True) -> None:
     world = rollout_world(fc)
     out = path.rollout(q, qd, world, beta[:, None], 2, 0.05, 2, 1e-6, True)
     path.clearance(out[2], path.consts.radii, fc, [1])
+    path.band_collisions(out[2], path.consts.radii, fc, np.array([1]), 0.01,
+                         np.ones((2, len(fc.sphere_radii))), np.ones((2, len(fc.box_half))))
     path.self_clearance(out[2], path.consts.radii, ((0, 1),))
     if parallel:
         path.rollout(np.repeat(q, 2, 0), np.repeat(qd, 2, 0), world,

@@ -258,6 +258,91 @@ def clearance(points, radii, sel, sph_c, sph_r, box_c, box_h, has_floor, floor_h
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
+def band_collisions(points, radii, sel, sph_c, sph_r, sph_g, sph_mov, box_c, box_h, box_g,
+                    box_mov, has_floor, floor_h, margin, best, out):
+    """:meth:`~hipbi_ros.core.rollout.TaskCost.obstacle_collisions` with ``margin_growth``
+    in one pass over the points (the reference calls :func:`clearance` once for the
+    obstacles at rest and the floor, and once for each moving obstacle alone).
+
+    Each obstacle keeps the running minimum that its own :func:`clearance` call would keep
+    (the obstacles at rest and the floor share one), visited in the same order, so the
+    clearances, and the shares, are the same bit for bit.
+
+    Args:
+        points, radii, sel, sph_c, sph_r, box_c, box_h, has_floor, floor_h: as
+            :func:`clearance`.
+        sph_g: (H, M), box_g: (H, B): band width of each obstacle at each step [m].
+        sph_mov: (M,), box_mov: (B,): whether the obstacle moves (has a band).
+        margin: the cost's collision margin [m].
+        best: (M + B,) scratch.
+        out: (K, H) output: the share of a collision step, in [0, 1].
+    """
+    K, H = points.shape[0], points.shape[1]
+    M = sph_r.shape[0]
+    B = box_h.shape[0]
+    for k in range(K):
+        for t in range(H):
+            rest = math.inf
+            for j in range(M + B):
+                best[j] = math.inf
+            for ii in range(sel.shape[0]):
+                p = sel[ii]
+                x0 = points[k, t, p, 0]
+                x1 = points[k, t, p, 1]
+                x2 = points[k, t, p, 2]
+                r = radii[p]
+                for m in range(M):
+                    cur = best[m] if sph_mov[m] else rest
+                    d0 = x0 - sph_c[t, m, 0]
+                    d1 = x1 - sph_c[t, m, 1]
+                    d2 = x2 - sph_c[t, m, 2]
+                    dsq = d0 * d0 + d1 * d1 + d2 * d2
+                    reach = cur + sph_r[m] + r
+                    if reach > 0.0 and dsq > reach * reach * (1.0 + 1e-9):
+                        continue
+                    cur = nmin(cur, math.sqrt(dsq) - sph_r[m] - r)
+                    if sph_mov[m]:
+                        best[m] = cur
+                    else:
+                        rest = cur
+                for m in range(B):
+                    cur = best[M + m] if box_mov[m] else rest
+                    u0 = abs(x0 - box_c[t, m, 0]) - box_h[m, 0]
+                    u1 = abs(x1 - box_c[t, m, 1]) - box_h[m, 1]
+                    u2 = abs(x2 - box_c[t, m, 2]) - box_h[m, 2]
+                    umax = nmax(nmax(u0, u1), u2)
+                    if umax > 0.0 and umax * (1.0 - 1e-9) - r > cur:
+                        continue
+                    o0 = nmax(u0, 0.0)
+                    o1 = nmax(u1, 0.0)
+                    o2 = nmax(u2, 0.0)
+                    outside = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
+                    cur = nmin(cur, outside + nmin(umax, 0.0) - r)
+                    if box_mov[m]:
+                        best[M + m] = cur
+                    else:
+                        rest = cur
+                if has_floor:
+                    rest = nmin(rest, x2 - floor_h - r)
+            share = 1.0 if rest < margin else 0.0
+            for j in range(M + B):
+                if not (sph_mov[j] if j < M else box_mov[j - M]):
+                    continue
+                c = best[j]
+                g = sph_g[t, j] if j < M else box_g[t, j - M]
+                if g > 0.0:
+                    v = (margin + g - c) / g
+                    if v != v:  # a NaN clearance does not count (np.fmax)
+                        continue
+                    v = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
+                else:
+                    v = 1.0 if c < margin else 0.0
+                if v > share:
+                    share = v
+            out[k, t] = share
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
 def pair_clearance(points, radii, pairs, out):
     """Smallest clearance ``|p_a - p_b| - r_a - r_b`` over the sphere pairs at each look-ahead
     step (NaN propagates).

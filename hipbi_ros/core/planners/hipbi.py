@@ -157,7 +157,8 @@ class HiPBIPlanner:
             # A rollout piece without a compiled pair clearance scores with the reference.
             return self.cost(traj, clearance=self.rollout.clearance,
                              self_clearance=getattr(self.rollout, "self_clearance",
-                                                    pair_clearance))
+                                                    pair_clearance),
+                             band=getattr(self.rollout, "band_collisions", None))
         return self.cost(traj)
 
     def command(self, q, qd, ctx: Context) -> HiPBIPlan:
