@@ -203,6 +203,36 @@ def panda_rollout_parallel(chunks, block, q0, qd0, w_a, w_b, w_c, w_t, axis, par
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
+def sphere_min(best, x0, x1, x2, r, c0, c1, c2, rs):
+    """``min(best, |x - c| - rs - r)``, its square root skipped for a sphere farther than
+    ``best`` by a relative 1e-9 (it could not be the minimum but by rounding, ~1e-16 m)."""
+    d0 = x0 - c0
+    d1 = x1 - c1
+    d2 = x2 - c2
+    dsq = d0 * d0 + d1 * d1 + d2 * d2
+    reach = best + rs + r
+    if reach > 0.0 and dsq > reach * reach * (1.0 + 1e-9):
+        return best
+    return nmin(best, math.sqrt(dsq) - rs - r)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def box_min(best, x0, x1, x2, r, c0, c1, c2, h0, h1, h2):
+    """``min(best, sdf_box(x) - r)``; outside, the distance is at least the largest
+    component: a box farther than ``best`` (by a relative 1e-9, as above) is skipped."""
+    u0 = abs(x0 - c0) - h0
+    u1 = abs(x1 - c1) - h1
+    u2 = abs(x2 - c2) - h2
+    umax = nmax(nmax(u0, u1), u2)
+    if umax > 0.0 and umax * (1.0 - 1e-9) - r > best:
+        return best
+    o0 = nmax(u0, 0.0)
+    o1 = nmax(u1, 0.0)
+    o2 = nmax(u2, 0.0)
+    return nmin(best, math.sqrt(o0 * o0 + o1 * o1 + o2 * o2) + nmin(umax, 0.0) - r)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
 def clearance(points, radii, sel, sph_c, sph_r, box_c, box_h, has_floor, floor_h, out):
     """Smallest clearance of the points ``sel`` at each look-ahead step (NaN propagates).
 
@@ -227,31 +257,11 @@ def clearance(points, radii, sel, sph_c, sph_r, box_c, box_h, has_floor, floor_h
                 x2 = points[k, t, p, 2]
                 r = radii[p]
                 for m in range(M):
-                    d0 = x0 - sph_c[t, m, 0]
-                    d1 = x1 - sph_c[t, m, 1]
-                    d2 = x2 - sph_c[t, m, 2]
-                    dsq = d0 * d0 + d1 * d1 + d2 * d2
-                    # Skip the sqrt of a sphere farther than the current minimum by a relative
-                    # 1e-9 (it could not be the minimum but by rounding, ~1e-16 m).
-                    reach = best + sph_r[m] + r
-                    if reach > 0.0 and dsq > reach * reach * (1.0 + 1e-9):
-                        continue
-                    best = nmin(best, math.sqrt(dsq) - sph_r[m] - r)
+                    best = sphere_min(best, x0, x1, x2, r, sph_c[t, m, 0], sph_c[t, m, 1],
+                                      sph_c[t, m, 2], sph_r[m])
                 for m in range(B):
-                    u0 = abs(x0 - box_c[t, m, 0]) - box_h[m, 0]
-                    u1 = abs(x1 - box_c[t, m, 1]) - box_h[m, 1]
-                    u2 = abs(x2 - box_c[t, m, 2]) - box_h[m, 2]
-                    umax = nmax(nmax(u0, u1), u2)
-                    # Outside, the distance is at least the largest component: skip a box
-                    # farther than the current minimum (by a relative 1e-9, as above).
-                    if umax > 0.0 and umax * (1.0 - 1e-9) - r > best:
-                        continue
-                    o0 = nmax(u0, 0.0)
-                    o1 = nmax(u1, 0.0)
-                    o2 = nmax(u2, 0.0)
-                    outside = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
-                    sdf = outside + nmin(umax, 0.0)
-                    best = nmin(best, sdf - r)
+                    best = box_min(best, x0, x1, x2, r, box_c[t, m, 0], box_c[t, m, 1],
+                                   box_c[t, m, 2], box_h[m, 0], box_h[m, 1], box_h[m, 2])
                 if has_floor:
                     best = nmin(best, x2 - floor_h - r)
             out[k, t] = best
@@ -292,32 +302,16 @@ def band_collisions(points, radii, sel, sph_c, sph_r, sph_g, sph_mov, box_c, box
                 x2 = points[k, t, p, 2]
                 r = radii[p]
                 for m in range(M):
-                    cur = best[m] if sph_mov[m] else rest
-                    d0 = x0 - sph_c[t, m, 0]
-                    d1 = x1 - sph_c[t, m, 1]
-                    d2 = x2 - sph_c[t, m, 2]
-                    dsq = d0 * d0 + d1 * d1 + d2 * d2
-                    reach = cur + sph_r[m] + r
-                    if reach > 0.0 and dsq > reach * reach * (1.0 + 1e-9):
-                        continue
-                    cur = nmin(cur, math.sqrt(dsq) - sph_r[m] - r)
+                    cur = sphere_min(best[m] if sph_mov[m] else rest, x0, x1, x2, r,
+                                     sph_c[t, m, 0], sph_c[t, m, 1], sph_c[t, m, 2], sph_r[m])
                     if sph_mov[m]:
                         best[m] = cur
                     else:
                         rest = cur
                 for m in range(B):
-                    cur = best[M + m] if box_mov[m] else rest
-                    u0 = abs(x0 - box_c[t, m, 0]) - box_h[m, 0]
-                    u1 = abs(x1 - box_c[t, m, 1]) - box_h[m, 1]
-                    u2 = abs(x2 - box_c[t, m, 2]) - box_h[m, 2]
-                    umax = nmax(nmax(u0, u1), u2)
-                    if umax > 0.0 and umax * (1.0 - 1e-9) - r > cur:
-                        continue
-                    o0 = nmax(u0, 0.0)
-                    o1 = nmax(u1, 0.0)
-                    o2 = nmax(u2, 0.0)
-                    outside = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
-                    cur = nmin(cur, outside + nmin(umax, 0.0) - r)
+                    cur = box_min(best[M + m] if box_mov[m] else rest, x0, x1, x2, r,
+                                  box_c[t, m, 0], box_c[t, m, 1], box_c[t, m, 2],
+                                  box_h[m, 0], box_h[m, 1], box_h[m, 2])
                     if box_mov[m]:
                         best[M + m] = cur
                     else:
