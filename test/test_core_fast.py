@@ -288,6 +288,47 @@ def test_nan_obstacle_input_behaves_as_the_reference(model, experts, where):
     assert not fa[held].any()
 
 
+def test_body_bounds_hold_in_every_configuration(model):
+    """Every robot point lies within its body's reach of the body's anchor point, whatever
+    the configuration (the experts' out-of-reach tests rest on it)."""
+    from hipbi_ros.core.fast.panda import model_constants
+
+    c = model_constants(model)
+    q, _ = _states(model, 500, 21)
+    kin = model.kinematics(q, np.zeros_like(q))
+    pj = c.point_joint
+    assert np.all(c.anchor[pj] >= 0)  # every body with points has an anchor on it
+    assert np.array_equal(pj[c.anchor[pj]], pj)
+    far = np.linalg.norm(kin.points - kin.points[:, c.anchor[pj]], axis=-1) + model.radii
+    assert np.all(far <= c.reach[pj])
+    for j in np.unique(pj):  # tight: the farthest point of each body touches its bound
+        assert c.reach[j] - far[:, pj == j].max() < 1e-9
+
+
+@pytest.mark.parametrize("spread", [0.08, 0.4])
+def test_body_bounds_skip_only_rows_that_would_not_count(model, experts, spread):
+    """The compiled tick's pull-backs (body bounds on) equal, bit for bit, the same kernels
+    with every per-point test made (``pullbacks_at``), on states where the bounds prune."""
+    q, qd = _states(model, 64, 17)
+    rng = np.random.default_rng(5)
+    ctx = _context(model, q, rng)
+    ctx = dataclasses.replace(ctx, spheres=dataclasses.replace(
+        ctx.spheres, centers=ctx.spheres.centers + rng.normal(0.0, spread, (5, 3))))
+    pf, _ = _policies(model, experts)
+    path = pf.fast_path()
+    beta = check_beta(rng.dirichlet(np.ones(8), 64), 8, 64)
+    a, _, kin, pb = path.step(q, qd, ctx, beta, 1e-6)
+    ref = path.pullbacks_at(kin, ctx)
+    np.testing.assert_array_equal(pb.A, ref.A)
+    np.testing.assert_array_equal(pb.b, ref.b)
+    assert np.abs(ref.A[:, 1]).sum() > 0 and np.abs(ref.A[:, 4]).sum() > 0  # rows counted
+    c = path.consts
+    xa = kin.points[:, c.anchor]  # (K, bodies, 3): bodies out of reach of a sphere exist
+    d = np.linalg.norm(xa[:, :, None] - ctx.spheres.centers[None, None], axis=-1)
+    far = d > c.reach[None, :, None] + ctx.spheres.radii + experts[1].r_w
+    assert far.any() and not far.all()
+
+
 def test_a_non_3d_context_is_left_to_the_reference(model, experts):
     pf, pr = _policies(model, experts)
     q, qd = _states(model, 2, 0)

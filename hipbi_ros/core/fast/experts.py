@@ -38,6 +38,9 @@ LOGE2 = math.log(2.0)
 NQ = 7
 #: Scratch size of :func:`pullbacks_ws` (float64 entries).
 EXP_WS = 32
+#: Slack [m] of the body bounds (:func:`far_from_sphere`): far beyond rounding (~1e-15 m),
+#: so a body judged out of reach holds no point that the per-point test would keep.
+BODY_TOL = 1e-9
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
@@ -138,6 +141,60 @@ def row_terms(jac, acc, k, p, n0, n1, n2, js):
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
+def far_from_sphere(pts, k, a, reach, c0, c1, c2, extra):
+    """Whether no point of a body can be within ``extra`` of a sphere (center ``c``, radius
+    included in ``extra``): the body's points lie within ``reach`` of its anchor point ``a``
+    (:func:`hipbi_ros.core.fast.panda.body_bounds`; ``a < 0``: no bound, never far). NaN
+    anywhere is not far, so NaN reaches the per-point test as before."""
+    if a < 0:
+        return False
+    d0 = pts[k, a, 0] - c0
+    d1 = pts[k, a, 1] - c1
+    d2 = pts[k, a, 2] - c2
+    lim = reach + extra + BODY_TOL
+    return lim > 0.0 and d0 * d0 + d1 * d1 + d2 * d2 > lim * lim
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def far_from_box(pts, k, a, reach, c0, c1, c2, h0, h1, h2, extra):
+    """:func:`far_from_sphere` for a box (center ``c``, half extents ``h``): the box's signed
+    distance is 1-Lipschitz, so ``sdf(anchor) > reach + extra`` bounds every point."""
+    if a < 0:
+        return False
+    u0 = abs(pts[k, a, 0] - c0) - h0
+    u1 = abs(pts[k, a, 1] - c1) - h1
+    u2 = abs(pts[k, a, 2] - c2) - h2
+    lim = reach + extra + BODY_TOL
+    if not lim > 0.0 or u0 != u0 or u1 != u1 or u2 != u2:
+        return False
+    if u0 > lim or u1 > lim or u2 > lim:
+        return True
+    o0 = u0 if u0 > 0.0 else 0.0
+    o1 = u1 if u1 > 0.0 else 0.0
+    o2 = u2 if u2 > 0.0 else 0.0
+    return o0 * o0 + o1 * o1 + o2 * o2 > lim * lim
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def body_mask(pts, k, j, anchor, reach, centers, sph_r, box_h, is_box, r_w, far):
+    """Fill ``far[j, 1 + m]`` (1.0: obstacle m is out of reach of body j) and ``far[j, 0]``
+    (1.0: all are) for state ``k``, spheres (``centers``, ``sph_r``) or boxes (``box_h``)."""
+    a = anchor[j]
+    allfar = 1.0
+    for m in range(centers.shape[0]):
+        if is_box:
+            f = far_from_box(pts, k, a, reach[j], centers[m, 0], centers[m, 1], centers[m, 2],
+                             box_h[m, 0], box_h[m, 1], box_h[m, 2], r_w)
+        else:
+            f = far_from_sphere(pts, k, a, reach[j], centers[m, 0], centers[m, 1],
+                                centers[m, 2], sph_r[m] + r_w)
+        far[j, 1 + m] = 1.0 if f else 0.0
+        if not f:
+            allfar = 0.0
+    far[j, 0] = allfar
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
 def goal_pullback(fp, point, pts, pv, jac, acc, goal, goal_vel, A, b, ws):
     """:class:`GoalAttractor`: soft-normalised damped attractor, isotropic metric."""
     gain, damping, softness, w_far, w_near, sigma = fp[0], fp[1], fp[2], fp[3], fp[4], fp[5]
@@ -168,17 +225,33 @@ def goal_pullback(fp, point, pts, pv, jac, acc, goal, goal_vel, A, b, ws):
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def spheres_pullback(fp, points, pts, pv, jac, acc, radii, centers, sph_r, sph_v, A, b, ws):
-    """:class:`SphereAvoidance` over the rows within ``r_w`` (and NaN rows)."""
+def spheres_pullback(fp, points, pts, pv, jac, acc, radii, centers, sph_r, sph_v, point_joint,
+                     anchor, reach, far, A, b, ws):
+    """:class:`SphereAvoidance` over the rows within ``r_w`` (and NaN rows).
+
+    ``point_joint``, ``anchor``, ``reach``: the body of each point and the bodies' bounds
+    (:func:`hipbi_ros.core.fast.panda.body_bounds`); ``far`` (bodies, 1 + M) scratch. A body
+    out of reach of a sphere (:func:`body_mask`) skips its points' tests for it: those rows
+    would fail the test below.
+    """
     r_w = fp[1]
     K = jac.shape[0]
     M = centers.shape[0]
     js = ws[0:NQ]
     ljs = ws[NQ:2 * NQ]
     for k in range(K):
+        for j in range(anchor.shape[0]):
+            far[j, 0] = -1.0
         for ii in range(points.shape[0]):
             p = points[ii]
+            jb = point_joint[p]
+            if far[jb, 0] < 0.0:
+                body_mask(pts, k, jb, anchor, reach, centers, sph_r, centers, False, r_w, far)
+            if far[jb, 0] == 1.0:
+                continue
             for m in range(M):
+                if far[jb, 1 + m] == 1.0:
+                    continue
                 d0 = pts[k, p, 0] - centers[m, 0]
                 d1 = pts[k, p, 1] - centers[m, 1]
                 d2 = pts[k, p, 2] - centers[m, 2]
@@ -186,8 +259,8 @@ def spheres_pullback(fp, points, pts, pv, jac, acc, radii, centers, sph_r, sph_v
                 # Out of reach by the squared distance first (no square root): a row skipped
                 # here but kept by the reference sits within rounding of r_w, where its metric
                 # is ~(1 - s / r_w)^2 ~ 1e-32.
-                reach = r_w + sph_r[m] + radii[p]
-                if reach > 0.0 and dsq > reach * reach * (1.0 + 1e-12):
+                lim = r_w + sph_r[m] + radii[p]
+                if lim > 0.0 and dsq > lim * lim * (1.0 + 1e-12):
                     continue
                 dist = math.sqrt(dsq)
                 s = dist - sph_r[m] - radii[p]
@@ -206,8 +279,10 @@ def spheres_pullback(fp, points, pts, pv, jac, acc, radii, centers, sph_r, sph_v
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def boxes_pullback(fp, points, pts, pv, jac, acc, radii, centers, half, box_v, A, b, ws):
-    """:class:`BoxAvoidance`: signed box distance, the normal of ``geometry.box_normal``."""
+def boxes_pullback(fp, points, pts, pv, jac, acc, radii, centers, half, box_v, point_joint,
+                   anchor, reach, far, A, b, ws):
+    """:class:`BoxAvoidance`: signed box distance, the normal of ``geometry.box_normal``
+    (bodies out of reach skipped as in :func:`spheres_pullback`)."""
     r_w = fp[1]
     K = jac.shape[0]
     B = centers.shape[0]
@@ -218,9 +293,18 @@ def boxes_pullback(fp, points, pts, pv, jac, acc, radii, centers, half, box_v, A
     out = ws[20:23]
     nrm = ws[23:26]
     for k in range(K):
+        for j in range(anchor.shape[0]):
+            far[j, 0] = -1.0
         for ii in range(points.shape[0]):
             p = points[ii]
+            jb = point_joint[p]
+            if far[jb, 0] < 0.0:
+                body_mask(pts, k, jb, anchor, reach, centers, radii, half, True, r_w, far)
+            if far[jb, 0] == 1.0:
+                continue
             for m in range(B):
+                if far[jb, 1 + m] == 1.0:
+                    continue
                 for d in range(3):
                     rel[d] = pts[k, p, d] - centers[m, d]
                     u[d] = abs(rel[d]) - half[m, d]
@@ -278,22 +362,44 @@ def floor_pullback(fp, points, pts, pv, jac, acc, radii, height, A, b, ws):
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def self_collision_pullback(fp, pairs, pts, pv, jac, acc, radii, A, b, ws):
-    """:class:`SelfCollisionAvoidance` over the pairs within reach, ``pairs`` (2Q,) flat."""
+def self_collision_pullback(fp, pairs, pts, pv, jac, acc, radii, point_joint, anchor, reach,
+                            far2, A, b, ws):
+    """:class:`SelfCollisionAvoidance` over the pairs within reach, ``pairs`` (2Q,) flat.
+
+    ``far2`` (bodies, bodies) scratch: 1.0 where two bodies' bounds are out of reach of each
+    other (their pairs are skipped: each would fail the test below), -1.0 not yet known.
+    """
     r_w = fp[1]
     K = jac.shape[0]
     Q = pairs.shape[0] // 2
     js = ws[0:NQ]
     ljs = ws[NQ:2 * NQ]
+    NB = anchor.shape[0]
     for k in range(K):
+        for i in range(NB):
+            for j in range(NB):
+                far2[i, j] = -1.0
         for qq in range(Q):
             pa = pairs[2 * qq]
             pb = pairs[2 * qq + 1]
+            ja = point_joint[pa]
+            jb = point_joint[pb]
+            f = far2[ja, jb]
+            if f < 0.0:
+                ab = anchor[jb]
+                f = 0.0
+                if ab >= 0 and far_from_sphere(pts, k, anchor[ja], reach[ja], pts[k, ab, 0],
+                                               pts[k, ab, 1], pts[k, ab, 2], reach[jb] + r_w):
+                    f = 1.0
+                far2[ja, jb] = f
+                far2[jb, ja] = f
+            if f == 1.0:
+                continue
             d0 = pts[k, pa, 0] - pts[k, pb, 0]
             d1 = pts[k, pa, 1] - pts[k, pb, 1]
             d2 = pts[k, pa, 2] - pts[k, pb, 2]
-            reach = r_w + radii[pa] + radii[pb]
-            if not (d0 * d0 + d1 * d1 + d2 * d2 < reach * reach):
+            lim = r_w + radii[pa] + radii[pb]
+            if not (d0 * d0 + d1 * d1 + d2 * d2 < lim * lim):
                 continue
             dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
             safe = nmax(dist, 1e-9)
@@ -350,18 +456,35 @@ def damping_pullback(fp, v_max, qd, A, b):
 @njit(cache=True, fastmath=False, error_model="numpy")
 def all_pullbacks(kinds, fpar, vpar, span, idx, pts, pv, jac, acc, q, qd, radii, goal,
                   goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h,
-                  A, b):
-    """Every expert's pull-back into ``A`` (K, E, n, n) and ``b`` (K, E, n) (zeroed here)."""
+                  point_joint, anchor, reach, A, b):
+    """Every expert's pull-back into ``A`` (K, E, n, n) and ``b`` (K, E, n) (zeroed here).
+
+    ``point_joint`` (P,), ``anchor`` (bodies,), ``reach`` (bodies,): the body bounds of
+    :func:`hipbi_ros.core.fast.panda.body_bounds` (anchors -1: none, every test is made).
+    """
     pullbacks_ws(kinds, fpar, vpar, span, idx, pts, pv, jac, acc, q, qd, radii, goal,
-                 goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h, A, b,
-                 np.empty(EXP_WS))
+                 goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h,
+                 point_joint, anchor, reach, A, b, np.empty(EXP_WS),
+                 body_scratch(anchor.shape[0], sph_r.shape[0], box_h.shape[0]))
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def body_scratch(NB, M, B):
+    """Scratch of the body tests of :func:`pullbacks_ws` for NB bodies, M spheres, B boxes:
+    ``far`` (NB, 1 + max(M, B)) then ``far2`` (NB, NB), flat."""
+    return np.empty(NB * (1 + max(M, B)) + NB * NB)
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
 def pullbacks_ws(kinds, fpar, vpar, span, idx, pts, pv, jac, acc, q, qd, radii, goal,
-                 goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h, A, b,
-                 ws):
-    """:func:`all_pullbacks` with its scratch in ``ws`` (:data:`EXP_WS`,) (no allocation)."""
+                 goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h,
+                 point_joint, anchor, reach, A, b, ws, bws):
+    """:func:`all_pullbacks` with its scratch in ``ws`` (:data:`EXP_WS`,) and ``bws``
+    (:func:`body_scratch`) (no allocation)."""
+    NB = anchor.shape[0]
+    W = 1 + max(sph_r.shape[0], box_h.shape[0])
+    far = bws[0:NB * W].reshape((NB, W))
+    far2 = bws[NB * W:NB * W + NB * NB].reshape((NB, NB))
     A[:] = 0.0
     b[:] = 0.0
     for e in range(kinds.shape[0]):
@@ -372,16 +495,17 @@ def pullbacks_ws(kinds, fpar, vpar, span, idx, pts, pv, jac, acc, q, qd, radii, 
         if kind == GOAL:
             goal_pullback(fpar[e], sel[0], pts, pv, jac, acc, goal, goal_vel, Ae, be, ws)
         elif kind == SPHERES:
-            spheres_pullback(fpar[e], sel, pts, pv, jac, acc, radii, sph_c, sph_r, sph_v, Ae,
-                             be, ws)
+            spheres_pullback(fpar[e], sel, pts, pv, jac, acc, radii, sph_c, sph_r, sph_v,
+                             point_joint, anchor, reach, far, Ae, be, ws)
         elif kind == BOXES:
-            boxes_pullback(fpar[e], sel, pts, pv, jac, acc, radii, box_c, box_h, box_v, Ae, be,
-                           ws)
+            boxes_pullback(fpar[e], sel, pts, pv, jac, acc, radii, box_c, box_h, box_v,
+                           point_joint, anchor, reach, far, Ae, be, ws)
         elif kind == FLOOR:
             if has_floor:
                 floor_pullback(fpar[e], sel, pts, pv, jac, acc, radii, floor_h, Ae, be, ws)
         elif kind == SELF_COLLISION:
-            self_collision_pullback(fpar[e], sel, pts, pv, jac, acc, radii, Ae, be, ws)
+            self_collision_pullback(fpar[e], sel, pts, pv, jac, acc, radii, point_joint, anchor,
+                                    reach, far2, Ae, be, ws)
         if kind == SPHERES or kind == BOXES or kind == FLOOR or kind == SELF_COLLISION:
             mirror_lower(Ae)  # their rows filled the lower triangle (add_row)
         elif kind == JOINT_LIMITS:

@@ -12,7 +12,7 @@ import numpy as np
 from numba import njit
 
 from hipbi_ros.core.fast.blend import blend_solve_ws
-from hipbi_ros.core.fast.experts import EXP_WS, NQ, pullbacks_ws
+from hipbi_ros.core.fast.experts import EXP_WS, NQ, body_scratch, pullbacks_ws
 from hipbi_ros.core.fast.kinematics import KIN_WS, kinematics_ws
 
 #: Scratch size of :func:`panda_step_ws` (float64 entries): kinematics, experts, blend.
@@ -20,37 +20,40 @@ STEP_WS = KIN_WS + EXP_WS + NQ * NQ + NQ
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def panda_step(q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joint, point_offset,
-               radii, kinds, fpar, vpar, span, idx, goal, goal_vel, sph_c, sph_r, sph_v,
-               box_c, box_h, box_v, has_floor, floor_h, beta, ridge, a_max, want_logdet,
-               pts, pv, jac, acc, A, b, a_out, logdet, status, A_sum, b_sum):
+def panda_step(q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joint, point_offset, radii,
+               anchor, reach, kinds, fpar, vpar, span, idx, goal, goal_vel, sph_c, sph_r, sph_v,
+               box_c, box_h, box_v, has_floor, floor_h, beta, ridge, a_max, want_logdet, pts, pv,
+               jac, acc, A, b, a_out, logdet, status, A_sum, b_sum):
     """Kinematics, pull-backs and the blended, clipped action of a batch of K states.
 
     Arguments are those of :func:`panda_kinematics` (model constants, outputs ``pts``, ``pv``,
-    ``jac``, ``acc``), :func:`all_pullbacks` (expert table, context arrays, outputs ``A``
+    ``jac``, ``acc``), the body bounds ``anchor``, ``reach`` (:func:`~hipbi_ros.core.fast.
+    panda.body_bounds`), :func:`all_pullbacks` (expert table, context arrays, outputs ``A``
     (K, E, n, n), ``b`` (K, E, n)) and :func:`blend_solve` (``beta`` (K, E), ``ridge``,
     ``a_max``, outputs ``a_out`` (K, n), ``logdet`` (K,), ``status`` (K,), ``A_sum``,
     ``b_sum``).
     """
     panda_step_ws(q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joint, point_offset,
-                  radii, kinds, fpar, vpar, span, idx, goal, goal_vel, sph_c, sph_r, sph_v,
-                  box_c, box_h, box_v, has_floor, floor_h, beta, ridge, a_max, want_logdet,
-                  pts, pv, jac, acc, A, b, a_out, logdet, status, A_sum, b_sum,
-                  np.empty(STEP_WS), np.empty(NQ, dtype=np.int64))
+                  radii, anchor, reach, kinds, fpar, vpar, span, idx, goal, goal_vel, sph_c,
+                  sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h, beta, ridge, a_max,
+                  want_logdet, pts, pv, jac, acc, A, b, a_out, logdet, status, A_sum, b_sum,
+                  np.empty(STEP_WS), np.empty(NQ, dtype=np.int64),
+                  body_scratch(anchor.shape[0], sph_r.shape[0], box_h.shape[0]))
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
 def panda_step_ws(q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joint,
-                  point_offset, radii, kinds, fpar, vpar, span, idx, goal, goal_vel, sph_c,
-                  sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h, beta, ridge, a_max,
-                  want_logdet, pts, pv, jac, acc, A, b, a_out, logdet, status, A_sum, b_sum,
-                  ws, iws):
-    """:func:`panda_step` with its scratch in ``ws`` (:data:`STEP_WS`,) and ``iws`` (n,) int:
-    no allocation (the rollouts call it for a batch of one at every integration step)."""
+                  point_offset, radii, anchor, reach, kinds, fpar, vpar, span, idx, goal,
+                  goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h, beta,
+                  ridge, a_max, want_logdet, pts, pv, jac, acc, A, b, a_out, logdet, status,
+                  A_sum, b_sum, ws, iws, bws):
+    """:func:`panda_step` with its scratch in ``ws`` (:data:`STEP_WS`,), ``iws`` (n,) int and
+    ``bws`` (:func:`~hipbi_ros.core.fast.experts.body_scratch`): no allocation (the rollouts
+    call it at every integration step)."""
     kinematics_ws(q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joint,
                   point_offset, pts, pv, jac, acc, ws[0:KIN_WS])
     pullbacks_ws(kinds, fpar, vpar, span, idx, pts, pv, jac, acc, q, qd, radii, goal,
-                 goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h, A, b,
-                 ws[KIN_WS:KIN_WS + EXP_WS])
+                 goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h,
+                 point_joint, anchor, reach, A, b, ws[KIN_WS:KIN_WS + EXP_WS], bws)
     blend_solve_ws(A, b, beta, ridge, a_max, want_logdet, a_out, logdet, status, A_sum, b_sum,
                    ws[KIN_WS + EXP_WS:STEP_WS], iws)

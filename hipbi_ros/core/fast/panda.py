@@ -73,6 +73,45 @@ class ModelConstants(NamedTuple):
     point_joint: np.ndarray
     point_offset: np.ndarray
     radii: np.ndarray
+    anchor: np.ndarray
+    reach: np.ndarray
+
+
+def body_bounds(point_joint, point_offset, radii, bodies: int):
+    """Bounds of the robot points on each body, for the experts' out-of-reach tests.
+
+    Each body's points are fixed in its frame, so each lies within ``reach[j]`` of the body's
+    anchor point ``anchor[j]`` (one of them): ``|x_p - x_anchor| + r_p <= reach[j]`` in any
+    configuration. The anchor is the point whose bound is the tightest. Bodies without points
+    get anchor -1 (no bound). ``reach`` is raised by a relative 1e-12 for rounding.
+
+    Args:
+        point_joint: (P,) body of each point; point_offset: (P, 3) its offset in the body
+            frame [m]; radii: (P,) [m]; bodies: number of bodies.
+
+    Returns:
+        ``anchor`` (bodies,) int64 and ``reach`` (bodies,) [m].
+    """
+    anchor = np.full(bodies, -1, dtype=np.int64)
+    reach = np.zeros(bodies)
+    pj = np.asarray(point_joint)
+    off = np.asarray(point_offset, dtype=float)
+    r = np.asarray(radii, dtype=float)
+    for j in range(bodies):
+        on = np.flatnonzero(pj == j)
+        if on.size == 0:
+            continue
+        d = np.linalg.norm(off[on, None, :] - off[None, on, :], axis=-1) + r[None, on]
+        worst = d.max(axis=1)  # (candidate anchor,)
+        best = int(np.argmin(worst))
+        anchor[j] = on[best]
+        reach[j] = worst[best] * (1.0 + 1e-12) + 1e-12
+    return anchor, reach
+
+
+def no_bounds(bodies: int):
+    """Anchors of :func:`body_bounds` that bound nothing (every test is made)."""
+    return np.full(bodies, -1, dtype=np.int64), np.zeros(bodies)
 
 
 class ExpertTable(NamedTuple):
@@ -98,11 +137,14 @@ def model_constants(model) -> ModelConstants:
     if type(model) is not PandaModel:
         raise Unsupported(f"model: {type(model).__name__} is not a PandaModel")
     W = model._W
+    support = _f64(model._support)
+    anchor, reach = body_bounds(model._point_joint, model._point_offset, model.radii,
+                                support.shape[0])
     return ModelConstants(
         _f64(W[:, :, 0:3]), _f64(W[:, :, 3:6]), _f64(W[:, :, 6:9]), _f64(W[:, :, 9]),
         _f64(model._axis), np.ascontiguousarray(model._parents, dtype=np.int64),
-        _f64(model._support), np.ascontiguousarray(model._point_joint, dtype=np.int64),
-        _f64(model._point_offset), _f64(model.radii),
+        support, np.ascontiguousarray(model._point_joint, dtype=np.int64),
+        _f64(model._point_offset), _f64(model.radii), anchor, _f64(reach),
     )
 
 
@@ -321,9 +363,12 @@ class PandaFastPath:
         t = self.table
         E = t.kinds.shape[0]
         A, b = np.empty((K, E, 7, 7)), np.empty((K, E, 7))
+        # Kinematics from outside need not be rigid (tests, a caller's own): no body bounds.
+        c = self.consts
         all_pullbacks(t.kinds, t.fpar, t.vpar, t.span, t.idx, _f64(kin.points),
                       _f64(kin.point_vel), _f64(kin.J), _f64(kin.Jdot_qdot), _f64(kin.q),
-                      _f64(kin.qd), _f64(kin.radii), *arrs, A, b)
+                      _f64(kin.qd), _f64(kin.radii), *arrs, c.point_joint,
+                      *no_bounds(c.anchor.shape[0]), A, b)
         return Pullback(A, b)
 
     def step(self, q, qd, ctx, beta, ridge: float, want_logdet: bool = False):
@@ -343,8 +388,8 @@ class PandaFastPath:
         A, b = np.empty((K, E, 7, 7)), np.empty((K, E, 7))
         a, logdet, status = np.empty((K, 7)), np.zeros(K), np.empty(K, dtype=np.int64)
         A_sum, b_sum = np.empty((K, 7, 7)), np.empty((K, 7))
-        panda_step(q, qd, c.w_a, c.w_b, c.w_c, c.w_t, c.axis, c.parents, c.support,
-                   c.point_joint, c.point_offset, c.radii, t.kinds, t.fpar, t.vpar, t.span,
+        panda_step(q, qd, c.w_a, c.w_b, c.w_c, c.w_t, c.axis, c.parents, c.support, c.point_joint,
+                   c.point_offset, c.radii, c.anchor, c.reach, t.kinds, t.fpar, t.vpar, t.span,
                    t.idx, *arrs, beta, float(ridge), _f64(self.model.a_max), bool(want_logdet),
                    pts, pv, jac, acc, A, b, a, logdet, status, A_sum, b_sum)
         bad = np.flatnonzero(status)
@@ -375,8 +420,8 @@ class PandaFastPath:
         if self._tick_args is None:
             c, t = self.consts, self.table
             self._tick_args = (c.w_a, c.w_b, c.w_c, c.w_t, c.axis, c.parents, c.support,
-                               c.point_joint, c.point_offset, c.radii, t.kinds, t.fpar,
-                               t.vpar, t.span, t.idx)
+                               c.point_joint, c.point_offset, c.radii, c.anchor, c.reach,
+                               t.kinds, t.fpar, t.vpar, t.span, t.idx)
             self._a_max = _f64(self.model.a_max)
         with self._tick_lock:
             panda_step(q, qd, *self._tick_args, *arrs, beta, float(ridge), self._a_max, False,
@@ -435,10 +480,11 @@ class PandaFastPath:
         seg = (np.arange(horizon, dtype=np.int64) * S) // horizon
         buf = self.buffers(N, horizon)
         args = (max(1, int(block)), _f64(q0), _f64(qd0), c.w_a, c.w_b, c.w_c, c.w_t, c.axis,
-                c.parents, c.support, c.point_joint, c.point_offset, c.radii, t.kinds, t.fpar,
-                t.vpar, t.span, t.idx, *world, beta, seg, float(ridge), _f64(m.a_max),
-                _f64(m.v_max), _f64(m.q_min), _f64(m.q_max), float(h), int(substeps),
-                bool(want_logdet), buf.qs, buf.qds, buf.points, buf.logdet, buf.status)
+                c.parents, c.support, c.point_joint, c.point_offset, c.radii, c.anchor, c.reach,
+                t.kinds, t.fpar, t.vpar, t.span, t.idx, *world, beta, seg, float(ridge),
+                _f64(m.a_max), _f64(m.v_max), _f64(m.q_min), _f64(m.q_max), float(h),
+                int(substeps), bool(want_logdet), buf.qs, buf.qds, buf.points, buf.logdet,
+                buf.status)
         if threads > 1 and N > 1:
             import numba
 
@@ -532,6 +578,7 @@ def _tiny_path() -> PandaFastPath:
         _f64(np.tile([0.0, 0.0, 1.0], (7, 1))), np.arange(7, dtype=np.int64),
         _f64(np.tril(np.ones((8, 7)), -1)), np.array([7, 3], dtype=np.int64),
         _f64(np.zeros((2, 3))), _f64([0.0, 0.05]),
+        *body_bounds(np.array([7, 3]), np.zeros((2, 3)), np.array([0.0, 0.05]), 8),
     )
     kinds = np.array([kx.GOAL, kx.SPHERES, kx.BOXES, kx.FLOOR, kx.SELF_COLLISION,
                       kx.JOINT_LIMITS, kx.DAMPING], dtype=np.int64)

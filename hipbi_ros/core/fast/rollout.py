@@ -27,18 +27,18 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from hipbi_ros.core.fast.experts import NQ, nmax, nmin
+from hipbi_ros.core.fast.experts import NQ, body_scratch, nmax, nmin
 from hipbi_ros.core.fast.fused import STEP_WS, panda_step_ws
 from hipbi_ros.core.fast.kinematics import KIN_WS, kinematics_ws
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
 def rollout_block(k0, q0, qd0, w_a, w_b, w_c, w_t, axis, parents, support, point_joint,
-                  point_offset, radii, kinds, fpar, vpar, span, idx, goals, goal_vel, sph_c,
-                  sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h, beta, seg, ridge,
-                  a_max, v_max, q_min, q_max, h, substeps, want_logdet, qs, qds, points,
-                  logdet, status, q, qd, brow, pts, pv, jac, acc, A, b, a, ld, st, A_sum,
-                  b_sum, ws, iws):
+                  point_offset, radii, anchor, reach, kinds, fpar, vpar, span, idx, goals,
+                  goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h, beta,
+                  seg, ridge, a_max, v_max, q_min, q_max, h, substeps, want_logdet, qs, qds,
+                  points, logdet, status, q, qd, brow, pts, pv, jac, acc, A, b, a, ld, st, A_sum,
+                  b_sum, ws, iws, bws):
     """Roll out the block of samples ``k0 .. k0 + nb - 1``, nb = ``q.shape[0]``, through the
     batch kernels with the block's work arrays (``q`` .. ``b_sum``, leading axis nb)."""
     n = NQ
@@ -63,10 +63,10 @@ def rollout_block(k0, q0, qd0, w_a, w_b, w_c, w_t, axis, parents, support, point
             logdet[k0 + r, kk] = 0.0
         for j in range(substeps):
             panda_step_ws(q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joint,
-                          point_offset, radii, kinds, fpar, vpar, span, idx, goals[t],
-                          goal_vel, sph_c[t], sph_r, sph_v, box_c[t], box_h, box_v, has_floor,
-                          floor_h, brow, ridge, a_max, want_logdet, pts, pv, jac, acc, A, b, a,
-                          ld, st, A_sum, b_sum, ws, iws)
+                          point_offset, radii, anchor, reach, kinds, fpar, vpar, span, idx,
+                          goals[t], goal_vel, sph_c[t], sph_r, sph_v, box_c[t], box_h, box_v,
+                          has_floor, floor_h, brow, ridge, a_max, want_logdet, pts, pv, jac, acc,
+                          A, b, a, ld, st, A_sum, b_sum, ws, iws, bws)
             t += 1
             for r in range(nb):
                 k = k0 + r
@@ -105,8 +105,8 @@ def rollout_block(k0, q0, qd0, w_a, w_b, w_c, w_t, axis, parents, support, point
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def rollout_chunk(k0, k1, block, q0, qd0, w_a, w_b, w_c, w_t, axis, parents, support,
-                  point_joint, point_offset, radii, kinds, fpar, vpar, span, idx, goals,
+def rollout_chunk(k0, k1, block, q0, qd0, w_a, w_b, w_c, w_t, axis, parents, support, point_joint,
+                  point_offset, radii, anchor, reach, kinds, fpar, vpar, span, idx, goals,
                   goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h, beta,
                   seg, ridge, a_max, v_max, q_min, q_max, h, substeps, want_logdet, qs, qds,
                   points, logdet, status):
@@ -120,6 +120,7 @@ def rollout_chunk(k0, k1, block, q0, qd0, w_a, w_b, w_c, w_t, axis, parents, sup
     E = kinds.shape[0]
     ws = np.empty(STEP_WS)
     iws = np.empty(n, dtype=np.int64)
+    bws = body_scratch(anchor.shape[0], sph_r.shape[0], box_h.shape[0])
     start = k0
     while start < k1:
         nb = min(block, k1 - start)
@@ -138,20 +139,20 @@ def rollout_chunk(k0, k1, block, q0, qd0, w_a, w_b, w_c, w_t, axis, parents, sup
         A_sum = np.empty((nb, n, n))
         b_sum = np.empty((nb, n))
         rollout_block(start, q0, qd0, w_a, w_b, w_c, w_t, axis, parents, support, point_joint,
-                      point_offset, radii, kinds, fpar, vpar, span, idx, goals, goal_vel,
-                      sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h, beta, seg,
-                      ridge, a_max, v_max, q_min, q_max, h, substeps, want_logdet, qs, qds,
+                      point_offset, radii, anchor, reach, kinds, fpar, vpar, span, idx, goals,
+                      goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h, beta,
+                      seg, ridge, a_max, v_max, q_min, q_max, h, substeps, want_logdet, qs, qds,
                       points, logdet, status, q, qd, brow, pts, pv, jac, acc, A, b, a, ld, st,
-                      A_sum, b_sum, ws, iws)
+                      A_sum, b_sum, ws, iws, bws)
         start += nb
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
 def panda_rollout(block, q0, qd0, w_a, w_b, w_c, w_t, axis, parents, support, point_joint,
-                  point_offset, radii, kinds, fpar, vpar, span, idx, goals, goal_vel, sph_c,
-                  sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h, beta, seg, ridge,
-                  a_max, v_max, q_min, q_max, h, substeps, want_logdet, qs, qds, points,
-                  logdet, status):
+                  point_offset, radii, anchor, reach, kinds, fpar, vpar, span, idx, goals,
+                  goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h, beta,
+                  seg, ridge, a_max, v_max, q_min, q_max, h, substeps, want_logdet, qs, qds,
+                  points, logdet, status):
     """Roll a population of N samples over H look-ahead steps, on the calling thread.
 
     Args:
@@ -177,18 +178,18 @@ def panda_rollout(block, q0, qd0, w_a, w_b, w_c, w_t, axis, parents, support, po
             0, not the reference's least-squares solution: the caller re-runs it).
     """
     rollout_chunk(0, beta.shape[0], block, q0, qd0, w_a, w_b, w_c, w_t, axis, parents, support,
-                  point_joint, point_offset, radii, kinds, fpar, vpar, span, idx, goals,
-                  goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h,
-                  beta, seg, ridge, a_max, v_max, q_min, q_max, h, substeps, want_logdet, qs,
-                  qds, points, logdet, status)
+                  point_joint, point_offset, radii, anchor, reach, kinds, fpar, vpar, span, idx,
+                  goals, goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h,
+                  beta, seg, ridge, a_max, v_max, q_min, q_max, h, substeps, want_logdet, qs, qds,
+                  points, logdet, status)
 
 
 @njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
 def panda_rollout_parallel(chunks, block, q0, qd0, w_a, w_b, w_c, w_t, axis, parents, support,
-                           point_joint, point_offset, radii, kinds, fpar, vpar, span, idx,
-                           goals, goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v,
-                           has_floor, floor_h, beta, seg, ridge, a_max, v_max, q_min, q_max,
-                           h, substeps, want_logdet, qs, qds, points, logdet, status):
+                           point_joint, point_offset, radii, anchor, reach, kinds, fpar, vpar,
+                           span, idx, goals, goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v,
+                           has_floor, floor_h, beta, seg, ridge, a_max, v_max, q_min, q_max, h,
+                           substeps, want_logdet, qs, qds, points, logdet, status):
     """:func:`panda_rollout` with the samples split in ``chunks`` contiguous chunks, run on
     numba's threads (``numba.set_num_threads``). Results are those of the serial kernel."""
     N = beta.shape[0]
@@ -196,10 +197,10 @@ def panda_rollout_parallel(chunks, block, q0, qd0, w_a, w_b, w_c, w_t, axis, par
         k0 = (c * N) // chunks
         k1 = ((c + 1) * N) // chunks
         rollout_chunk(k0, k1, block, q0, qd0, w_a, w_b, w_c, w_t, axis, parents, support,
-                      point_joint, point_offset, radii, kinds, fpar, vpar, span, idx, goals,
-                      goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor, floor_h,
-                      beta, seg, ridge, a_max, v_max, q_min, q_max, h, substeps, want_logdet,
-                      qs, qds, points, logdet, status)
+                      point_joint, point_offset, radii, anchor, reach, kinds, fpar, vpar, span,
+                      idx, goals, goal_vel, sph_c, sph_r, sph_v, box_c, box_h, box_v, has_floor,
+                      floor_h, beta, seg, ridge, a_max, v_max, q_min, q_max, h, substeps,
+                      want_logdet, qs, qds, points, logdet, status)
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
