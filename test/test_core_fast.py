@@ -354,6 +354,30 @@ def test_planner_plans_the_same_on_both_paths(model, experts, lambda_pi):
     np.testing.assert_allclose(plans[0].beta, plans[1].beta, **TOL)
 
 
+def test_the_kernel_cache_is_keyed_by_every_kernel_source(tmp_path):
+    """numba keys a cached kernel on its own file only; these kernels call across files, so
+    their cache directory is named by a hash of all of them: any edit starts a fresh one."""
+    import os
+    import shutil
+
+    here = os.path.dirname(os.path.abspath(fast.__file__))
+    copy = tmp_path / "fast"
+    shutil.copytree(here, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    assert fast.source_hash(str(copy)) == fast.source_hash(here)
+    assert fast.kernel_cache_dir() == fast.cache_dir_for(here, os.environ.get("NUMBA_CACHE_DIR",
+                                                                              ""))
+    before = fast.cache_dir_for(str(copy))
+    with open(copy / "kinematics.py", "a") as f:  # a callee changes, its callers do not
+        f.write("\n# edited\n")
+    after = fast.cache_dir_for(str(copy))
+    assert after != before and os.path.dirname(after) == os.path.dirname(before)
+    assert fast.cache_dir_for(str(copy), "/var/cache/me").startswith("/var/cache/me/hipbi_ros-")
+    fast.warm_up()  # the kernels of several files are cached there
+    cached = {f.split(".")[0] for _, _, files in os.walk(fast.kernel_cache_dir())
+              for f in files if f.endswith(".nbi")}
+    assert {"kinematics", "experts", "fused", "rollout", "limiter"} <= cached, cached
+
+
 def test_warm_up_compiles_every_entry_point_once():
     """After every test above, each kernel called from Python has one compiled signature:
     the arguments' types never vary, so nothing compiles after :func:`fast.warm_up`."""

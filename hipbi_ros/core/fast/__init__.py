@@ -15,12 +15,16 @@ in one call and computes the task cost's clearance (used by
 worlds).
 
 The first call of a kernel in a fresh install compiles it (seconds); later processes load
-it from numba's cache (``__pycache__``, or ``NUMBA_CACHE_DIR``). :func:`warm_up` does either
-up front, so that the first control tick does not.
+it from numba's cache. :func:`warm_up` does either up front, so that the first control tick
+does not. numba keys a cached kernel on its own file only, and these kernels call each other
+across files: a changed callee would leave its callers' stale machine code in the cache
+(numba's documented limitation). :func:`use_kernel_cache` therefore keeps the cache in a
+directory named by a hash of every source file of this package.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 import time
 from typing import Optional
@@ -29,6 +33,50 @@ from typing import Optional
 ENV_SWITCH = "HIPBI_FAST"
 
 _IMPORT: list = []  # [error or None], filled by the first available() (numba loads slowly)
+
+
+def source_hash(directory: str = os.path.dirname(os.path.abspath(__file__))) -> str:
+    """16 hex digits of SHA-256 over the names and contents of the ``*.py`` files of
+    ``directory`` (default: this package)."""
+    h = hashlib.sha256()
+    for name in sorted(os.listdir(directory)):
+        if name.endswith(".py"):
+            h.update(name.encode() + b"\0")
+            with open(os.path.join(directory, name), "rb") as f:
+                h.update(f.read() + b"\0")
+    return h.hexdigest()[:16]
+
+
+_CACHE_DIR: list = []
+
+
+def kernel_cache_dir() -> str:
+    """Where the kernels are cached: ``__pycache__/numba-<source_hash>`` beside these files,
+    or ``$NUMBA_CACHE_DIR/hipbi_ros-<source_hash>`` when that variable is set."""
+    if not _CACHE_DIR:
+        _CACHE_DIR.append(cache_dir_for(os.path.dirname(os.path.abspath(__file__)),
+                                        os.environ.get("NUMBA_CACHE_DIR", "")))
+    return _CACHE_DIR[0]
+
+
+def cache_dir_for(sources: str, user_dir: str = "") -> str:
+    """:func:`kernel_cache_dir` for the kernel sources in ``sources`` and a user's
+    ``NUMBA_CACHE_DIR`` (empty: none)."""
+    tag = source_hash(sources)
+    user_dir = user_dir.strip()
+    if user_dir:
+        return os.path.join(user_dir, f"hipbi_ros-{tag}")
+    return os.path.join(sources, "__pycache__", f"numba-{tag}")
+
+
+def use_kernel_cache() -> None:
+    """Point numba's cache at :func:`kernel_cache_dir` for the kernels decorated after this
+    call (each kernel module calls it first). numba reads the setting when a cached function
+    is decorated; it is left set for the process. If the directory cannot be written (a
+    read-only install), numba falls back to its own user-wide cache."""
+    from numba.core import config
+
+    config.CACHE_DIR = kernel_cache_dir()
 
 
 def available() -> bool:

@@ -24,6 +24,10 @@ import math
 import numpy as np
 from numba import njit
 
+from hipbi_ros.core.fast import use_kernel_cache
+
+use_kernel_cache()  # before the first @njit: see hipbi_ros.core.fast
+
 GOAL, SPHERES, BOXES, FLOOR, SELF_COLLISION, JOINT_LIMITS, DAMPING = range(7)
 #: ``fpar`` columns of the distance experts.
 DIST_FIELDS = ("weight", "r_w", "gain", "length", "damping", "sigma_v", "gate_eps", "max_metric")

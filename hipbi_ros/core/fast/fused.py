@@ -11,9 +11,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from hipbi_ros.core.fast import use_kernel_cache
 from hipbi_ros.core.fast.blend import blend_solve_ws
 from hipbi_ros.core.fast.experts import EXP_WS, NQ, body_scratch, pullbacks_ws
 from hipbi_ros.core.fast.kinematics import KIN_WS, kinematics_ws
+
+use_kernel_cache()  # before the first @njit: see hipbi_ros.core.fast
 
 #: Scratch size of :func:`panda_step_ws` (float64 entries): kinematics, experts, blend.
 STEP_WS = KIN_WS + EXP_WS + NQ * NQ + NQ

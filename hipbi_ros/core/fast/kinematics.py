@@ -21,6 +21,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from hipbi_ros.core.fast import use_kernel_cache
+
+use_kernel_cache()  # before the first @njit: see hipbi_ros.core.fast
+
 #: Joints of the Panda: a compile-time constant, so that the loops over joints unroll.
 NQ = 7
 #: Scratch size of :func:`kinematics_ws` (float64 entries).

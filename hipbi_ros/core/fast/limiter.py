@@ -15,7 +15,10 @@ import math
 import numpy as np
 from numba import njit
 
+from hipbi_ros.core.fast import use_kernel_cache
 from hipbi_ros.core.fast.experts import nmax, nmin
+
+use_kernel_cache()  # before the first @njit: see hipbi_ros.core.fast
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")

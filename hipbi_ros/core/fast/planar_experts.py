@@ -25,9 +25,12 @@ import math
 import numpy as np
 from numba import njit
 
+from hipbi_ros.core.fast import use_kernel_cache
 from hipbi_ros.core.fast.blend import lu_inplace, lu_solve
 from hipbi_ros.core.fast.experts import (BOXES, DAMPING, GOAL, SPHERES, barrier_gaussian,
                                          logaddexp0, nmax, nmin)
+
+use_kernel_cache()  # before the first @njit: see hipbi_ros.core.fast
 
 #: Kernel kind of :class:`~hipbi_ros.core.experts.curl.Curl` (after the Panda's codes).
 CURL = 7

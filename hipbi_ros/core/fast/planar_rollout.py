@@ -19,8 +19,11 @@ import math
 import numpy as np
 from numba import njit
 
+from hipbi_ros.core.fast import use_kernel_cache
 from hipbi_ros.core.fast.experts import nmax, nmin
 from hipbi_ros.core.fast.planar_experts import N2, planar_step
+
+use_kernel_cache()  # before the first @njit: see hipbi_ros.core.fast
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")

@@ -27,9 +27,12 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from hipbi_ros.core.fast import use_kernel_cache
 from hipbi_ros.core.fast.experts import NQ, body_scratch, nmax, nmin
 from hipbi_ros.core.fast.fused import STEP_WS, panda_step_ws
 from hipbi_ros.core.fast.kinematics import KIN_WS, kinematics_ws
+
+use_kernel_cache()  # before the first @njit: see hipbi_ros.core.fast
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
