@@ -23,6 +23,9 @@ SEED ?= 0
 	$(PY) -c "import rclpy, pinocchio, pybullet, rosbags, numpy, numba, scipy"
 	# Compile the Panda kernels once now (numba caches them), not on the first control tick.
 	$(PY) -c "from hipbi_ros.core import fast; print('numba kernels ready in %.1f s' % fast.warm_up())"
+	# The controller's tick kernels ahead of time (no numba, no LLVM in the controller: ~120 MB
+	# less); optional: if it fails, the controller uses the JIT kernels.
+	$(PY) -m hipbi_ros.core.fast.aot || true
 	touch $@
 
 setup: .venv/.installed

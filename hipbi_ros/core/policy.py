@@ -98,7 +98,7 @@ class BlendedPolicy:
         path = None
         # --- planar point mass (hipbi_ros.core.fast.planar); the Panda's branch follows.
         if type(self.model) is PointMass:
-            if not fast_pkg.available():
+            if not fast_pkg.tick_available():
                 reason = f"numba is not importable ({fast_pkg.import_error()})"
             else:
                 from hipbi_ros.core.fast.panda import Unsupported
@@ -111,7 +111,7 @@ class BlendedPolicy:
         # --- end planar
         elif type(self.model) is not PandaModel:  # before importing numba (slow to load)
             reason = f"model: {type(self.model).__name__} is neither a PandaModel nor a PointMass"
-        elif not fast_pkg.available():
+        elif not fast_pkg.tick_available():
             reason = f"numba is not importable ({fast_pkg.import_error()})"
         else:
             from hipbi_ros.core.fast.panda import PandaFastPath, Unsupported

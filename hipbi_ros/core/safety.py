@@ -102,8 +102,9 @@ class CommandLimiter:
     Args:
         limits: the hard limits; margin: share of each limit kept in reserve.
         fast: use the compiled port (:mod:`hipbi_ros.core.fast.limiter`, equal to this numpy
-            code to the bit): None = when numba imports and ``HIPBI_FAST`` does not say 0;
-            False = always numpy.
+            code to the bit; ahead-of-time compiled when built, :mod:`hipbi_ros.core.fast.aot`):
+            None = when it is available and ``HIPBI_FAST`` does not say 0; False = always
+            numpy.
     """
 
     limits: Limits
@@ -116,11 +117,11 @@ class CommandLimiter:
         if self.fast is not False:
             from hipbi_ros.core import fast as fast_pkg
 
-            if fast_pkg.available() and (self.fast or fast_pkg.env_enabled()):
-                from hipbi_ros.core.fast.limiter import limit_into
+            if fast_pkg.tick_available() and (self.fast or fast_pkg.env_enabled()):
+                from hipbi_ros.core.fast.aot import tick_kernel
 
                 lim, hard = self.lim, self.limits
-                self._kernel = limit_into
+                self._kernel = tick_kernel("limit_into")  # ahead-of-time compiled when built
                 self._consts = tuple(np.ascontiguousarray(v, dtype=float) for v in (
                     lim.q_min, lim.q_max, lim.v_max, lim.a_max, lim.j_max, hard.v_max,
                     hard.a_max))

@@ -290,4 +290,10 @@ def warm_up_policy(node, policy, rollout: bool = True) -> None:
     node.get_logger().info(f"policy: compiled path; loading its kernels (the first start of "
                            f"a new install compiles them: up to a minute)")
     seconds = fast.warm_up(which=which, rollout=rollout)
-    node.get_logger().info(f"policy: compiled path, kernels ready in {seconds:.2f} s")
+    from hipbi_ros.core.fast import aot
+
+    if rollout or aot.load() is None:
+        how = "numba" + ("" if rollout else f"; ahead-of-time kernels unused: {aot.aot_reason()}")
+    else:
+        how = "ahead-of-time compiled tick kernels"
+    node.get_logger().info(f"policy: compiled path, kernels ready in {seconds:.2f} s ({how})")

@@ -29,6 +29,8 @@ import os
 import time
 from typing import Optional
 
+import numpy as np
+
 #: Environment switch: ``HIPBI_FAST=0`` keeps every policy on the numpy reference.
 ENV_SWITCH = "HIPBI_FAST"
 
@@ -91,6 +93,14 @@ def available() -> bool:
     return _IMPORT[0] is None
 
 
+def tick_available() -> bool:
+    """Whether the controller's tick kernels can run: ahead of time compiled and current
+    (:mod:`~hipbi_ros.core.fast.aot`, without importing numba), or numba imports."""
+    from hipbi_ros.core.fast import aot
+
+    return aot.load() is not None or available()
+
+
 def import_error() -> Optional[str]:
     """Why numba did not import; None when it did."""
     available()
@@ -113,19 +123,29 @@ def warm_up(parallel: bool = False, which: Optional[str] = None,
         which: ``"panda"`` or ``"planar"``: only that robot's kernels; None: all.
         rollout: also the planner's rollout kernels (False: the controller's tick only).
     """
-    if not available():
+    from hipbi_ros.core.fast import aot
+
+    if which not in (None, "panda", "planar"):
+        raise ValueError(f"which: expected None, 'panda' or 'planar', got {which!r}")
+    ahead = not rollout and aot.load() is not None  # the tick kernels need no numba
+    if not ahead and not available():
         return 0.0
     from hipbi_ros.core.fast.panda import warm_up_kernels
     from hipbi_ros.core.fast.planar import warm_up_planar_kernels
 
-    if which not in (None, "panda", "planar"):
-        raise ValueError(f"which: expected None, 'panda' or 'planar', got {which!r}")
     t0 = time.perf_counter()
-    from hipbi_ros.core.fast.limiter import warm_up_limiter
+    if ahead:
+        from hipbi_ros.core.safety import CommandLimiter, Limits
 
-    warm_up_limiter()  # every controller's command limiter
+        one = np.ones(2)
+        CommandLimiter(Limits(-one, one, one, one, 10.0 * one)).limit(
+            0.0 * one, 0.0 * one, 0.0 * one, np.full(2, np.nan), 0.01)
+    else:
+        from hipbi_ros.core.fast.limiter import warm_up_limiter
+
+        warm_up_limiter()  # every controller's command limiter
     if which in (None, "panda"):
-        warm_up_kernels(parallel, rollout)
+        warm_up_kernels(parallel, rollout, tick_only=ahead)
     if which in (None, "planar"):
-        warm_up_planar_kernels(rollout)
+        warm_up_planar_kernels(rollout, tick_only=ahead)
     return time.perf_counter() - t0

@@ -25,21 +25,15 @@ import numpy as np
 from numba import njit
 
 from hipbi_ros.core.fast import use_kernel_cache
+from hipbi_ros.core.fast.layout import (BOXES, DAMP_FIELDS, DAMPING, DIST_FIELDS,  # noqa: F401
+                                        FLOOR, GOAL, GOAL_FIELDS, JOINT_LIMITS, NQ,
+                                        SELF_COLLISION, SPHERES)
 
 use_kernel_cache()  # before the first @njit: see hipbi_ros.core.fast
 
-GOAL, SPHERES, BOXES, FLOOR, SELF_COLLISION, JOINT_LIMITS, DAMPING = range(7)
-#: ``fpar`` columns of the distance experts.
-DIST_FIELDS = ("weight", "r_w", "gain", "length", "damping", "sigma_v", "gate_eps", "max_metric")
-#: ``fpar`` columns of the goal attractor.
-GOAL_FIELDS = ("gain", "damping", "softness", "w_far", "w_near", "sigma")
-#: ``fpar`` columns of damping / velocity limits (then 1.0 if ``v_max`` is set, else 0.0).
-DAMP_FIELDS = ("gain", "weight", "ratio", "limit_gain", "limit_weight")
 #: ``barrier_weight``'s default ``s_eps`` (the experts never pass another).
 S_EPS = 1e-3
 LOGE2 = math.log(2.0)
-#: Joints of the Panda: a compile-time constant, so that the 7 x 7 loops unroll.
-NQ = 7
 #: Scratch size of :func:`pullbacks_ws` (float64 entries).
 EXP_WS = 32
 #: Slack [m] of the body bounds (:func:`far_from_sphere`): far beyond rounding (~1e-15 m),

@@ -32,12 +32,8 @@ from hipbi_ros.core.experts.joint_limits import JointLimitAvoidance
 from hipbi_ros.core.experts.self_collision import SelfCollisionAvoidance
 from hipbi_ros.core.experts.spheres import SphereAvoidance
 from hipbi_ros.core.experts.velocity_limits import VelocityLimits
-from hipbi_ros.core.fast import experts as kx
-from hipbi_ros.core.fast.experts import all_pullbacks
-from hipbi_ros.core.fast.fused import panda_step
-from hipbi_ros.core.fast.kinematics import panda_kinematics
-from hipbi_ros.core.fast.rollout import (band_collisions, clearance, pair_clearance,
-                                         panda_rollout, panda_rollout_parallel)
+from hipbi_ros.core.fast import layout as kx
+from hipbi_ros.core.fast.aot import tick_kernel
 from hipbi_ros.core.types import Kinematics, Pullback
 
 #: Expert class -> kernel kind. Exact classes only: a subclass may change the math.
@@ -345,6 +341,8 @@ class PandaFastPath:
 
     def kinematics(self, q: np.ndarray, qd: np.ndarray) -> Kinematics:
         """:meth:`PandaModel.kinematics` for checked (K, 7) ``q`` [rad], ``qd`` [rad/s]."""
+        from hipbi_ros.core.fast.kinematics import panda_kinematics
+
         c = self.consts
         q, qd = _f64(q), _f64(qd)
         pts, pv, jac, acc = self._alloc_kin(q.shape[0])
@@ -363,6 +361,8 @@ class PandaFastPath:
         t = self.table
         E = t.kinds.shape[0]
         A, b = np.empty((K, E, 7, 7)), np.empty((K, E, 7))
+        from hipbi_ros.core.fast.experts import all_pullbacks
+
         # Kinematics from outside need not be rigid (tests, a caller's own): no body bounds.
         c = self.consts
         all_pullbacks(t.kinds, t.fpar, t.vpar, t.span, t.idx, _f64(kin.points),
@@ -388,6 +388,8 @@ class PandaFastPath:
         A, b = np.empty((K, E, 7, 7)), np.empty((K, E, 7))
         a, logdet, status = np.empty((K, 7)), np.zeros(K), np.empty(K, dtype=np.int64)
         A_sum, b_sum = np.empty((K, 7, 7)), np.empty((K, 7))
+        from hipbi_ros.core.fast.fused import panda_step
+
         panda_step(q, qd, c.w_a, c.w_b, c.w_c, c.w_t, c.axis, c.parents, c.support, c.point_joint,
                    c.point_offset, c.radii, c.anchor, c.reach, t.kinds, t.fpar, t.vpar, t.span,
                    t.idx, *arrs, beta, float(ridge), _f64(self.model.a_max), bool(want_logdet),
@@ -423,8 +425,9 @@ class PandaFastPath:
                                c.point_joint, c.point_offset, c.radii, c.anchor, c.reach,
                                t.kinds, t.fpar, t.vpar, t.span, t.idx)
             self._a_max = _f64(self.model.a_max)
+            self._tick = tick_kernel("panda_step")  # ahead-of-time compiled when built
         with self._tick_lock:
-            panda_step(q, qd, *self._tick_args, *arrs, beta, float(ridge), self._a_max, False,
+            self._tick(q, qd, *self._tick_args, *arrs, beta, float(ridge), self._a_max, False,
                        *work)
             a, status, A_sum, b_sum = work[6].copy(), work[8], work[9], work[10]
             if status.any():  # a zero pivot: numpy's own solve (its least-squares fallback)
@@ -488,9 +491,13 @@ class PandaFastPath:
         if threads > 1 and N > 1:
             import numba
 
+            from hipbi_ros.core.fast.rollout import panda_rollout_parallel
+
             numba.set_num_threads(min(int(threads), numba.config.NUMBA_NUM_THREADS))
             panda_rollout_parallel(min(int(threads), N), *args)
         else:
+            from hipbi_ros.core.fast.rollout import panda_rollout
+
             panda_rollout(*args)
         if buf.status.any():
             return None
@@ -512,6 +519,8 @@ class PandaFastPath:
             # the kernel does not check indices or shapes: the reference raises as numpy does
             return trajectory_clearance(points, radii, fc, idx)
         sel = np.ascontiguousarray(sel % P, dtype=np.int64)  # numpy's negative indices
+        from hipbi_ros.core.fast.rollout import clearance
+
         buf = self._buffers.get((K, H))
         out = buf.clear if buf is not None and buf.points is points else np.empty((K, H))
         clearance(_f64(points), _f64(radii), sel, _f64(fc.sphere_centers),
@@ -535,6 +544,8 @@ class PandaFastPath:
             return None
         sel = np.ascontiguousarray(sel % P, dtype=np.int64)
         g_sph, g_box = _f64(g_sph), _f64(g_box)
+        from hipbi_ros.core.fast.rollout import band_collisions
+
         fh = fc.floor_height
         out = np.empty((K, H))
         band_collisions(_f64(points), _f64(radii), sel, _f64(fc.sphere_centers),
@@ -548,6 +559,7 @@ class PandaFastPath:
     def self_clearance(self, points, radii, pairs) -> np.ndarray:
         """Compiled :func:`~hipbi_ros.core.rollout.pair_clearance` of the sphere pairs
         ``pairs`` (Q, 2) of ``points`` (K, H, P, 3); returns (K, H) [m]."""
+        from hipbi_ros.core.fast.rollout import pair_clearance
         from hipbi_ros.core.rollout import pair_clearance as reference
 
         K, H, P = points.shape[:3]
@@ -600,7 +612,8 @@ def _tiny_path() -> PandaFastPath:
     return path
 
 
-def warm_up_kernels(parallel: bool = False, rollout: bool = True) -> None:
+def warm_up_kernels(parallel: bool = False, rollout: bool = True,
+                    tick_only: bool = False) -> None:
     """Compile (or load from the cache) every kernel entry point on a tiny problem.
 
     Args:
@@ -608,12 +621,17 @@ def warm_up_kernels(parallel: bool = False, rollout: bool = True) -> None:
             ``threads > 1`` use it).
         rollout: also the planner's rollout and clearance kernels (False: a controller's
             tick only, whose process then does not hold their machine code).
+        tick_only: only the tick (:meth:`PandaFastPath.action`), e.g. ahead-of-time
+            compiled (:mod:`~hipbi_ros.core.fast.aot`): numba is not loaded then.
     """
     path = _tiny_path()
     q, qd = np.full((1, 7), 0.1), np.full((1, 7), 0.2)
+    beta = np.full((1, 7), 1.0 / 7)
+    if tick_only:
+        path.action(q, qd, path._warm_ctx, beta, 1e-6)
+        return
     kin = path.kinematics(q, qd)
     path.pullbacks_at(kin, path._warm_ctx)
-    beta = np.full((1, 7), 1.0 / 7)
     path.step(q, qd, path._warm_ctx, beta, 1e-6, True)
     path.action(q, qd, path._warm_ctx, beta, 1e-6)
     if not rollout:

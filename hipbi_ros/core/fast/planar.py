@@ -30,9 +30,9 @@ from hipbi_ros.core.experts.damping import Damping
 from hipbi_ros.core.experts.goal import GoalAttractor
 from hipbi_ros.core.experts.spheres import SphereAvoidance
 from hipbi_ros.core.experts.velocity_limits import VelocityLimits
-from hipbi_ros.core.fast import experts as kx
-from hipbi_ros.core.fast import planar_experts as kp
-from hipbi_ros.core.fast.planar_rollout import planar_clearance, planar_rollout
+from hipbi_ros.core.fast import layout as kx
+from hipbi_ros.core.fast import layout as kp
+from hipbi_ros.core.fast.aot import tick_kernel
 from hipbi_ros.core.fast.panda import ExpertTable, Unsupported, _f64, _indices, _scalar, _vector
 from hipbi_ros.core.models.point_mass import PointMass
 from hipbi_ros.core.types import Kinematics, Pullback
@@ -196,9 +196,11 @@ class PlanarFastPath:
         t = self.table
         E = t.kinds.shape[0]
         A, b = np.empty((K, E, _D, _D)), np.empty((K, E, _D))
-        kp.planar_pullbacks(t.kinds, t.fpar, t.vpar, t.span, t.idx, _f64(kin.points),
-                            _f64(kin.point_vel), _f64(kin.J), _f64(kin.Jdot_qdot),
-                            _f64(kin.qd), _f64(kin.radii), *arrs, A, b)
+        from hipbi_ros.core.fast.planar_experts import planar_pullbacks
+
+        planar_pullbacks(t.kinds, t.fpar, t.vpar, t.span, t.idx, _f64(kin.points),
+                         _f64(kin.point_vel), _f64(kin.J), _f64(kin.Jdot_qdot), _f64(kin.qd),
+                         _f64(kin.radii), *arrs, A, b)
         return Pullback(A, b)
 
     def step(self, q, qd, ctx, beta, ridge: float, want_logdet: bool = False):
@@ -219,10 +221,10 @@ class PlanarFastPath:
         A, b = np.empty((K, E, _D, _D)), np.empty((K, E, _D))
         a, logdet, status = np.empty((K, _D)), np.zeros(K), np.empty(K, dtype=np.int64)
         A_sum, b_sum = np.empty((K, _D, _D)), np.empty((K, _D))
-        kp.planar_step(t.kinds, t.fpar, t.vpar, t.span, t.idx, q.reshape(K, 1, _D),
-                       qd.reshape(K, 1, _D), jac, acc, qd, model[0], *arrs, beta,
-                       float(ridge), model[1], bool(want_logdet), A, b, a, logdet, status,
-                       A_sum, b_sum)
+        step = tick_kernel("planar_step")  # ahead-of-time compiled when built
+        step(t.kinds, t.fpar, t.vpar, t.span, t.idx, q.reshape(K, 1, _D), qd.reshape(K, 1, _D),
+             jac, acc, qd, model[0], *arrs, beta, float(ridge), model[1], bool(want_logdet), A,
+             b, a, logdet, status, A_sum, b_sum)
         bad = np.flatnonzero(status)
         if bad.size:  # a zero pivot: numpy's own solve (its least-squares fallback)
             a[bad] = self.model.clip_acceleration(solve_spd(A_sum[bad], b_sum[bad], ridge))
@@ -278,6 +280,8 @@ class PlanarFastPath:
         seg = (np.arange(horizon, dtype=np.int64) * S) // horizon
         buf = self.buffers(N, horizon)
         jac, acc, _, _ = self._constants(N)
+        from hipbi_ros.core.fast.planar_rollout import planar_rollout
+
         planar_rollout(_f64(q0), _f64(qd0), t.kinds, t.fpar, t.vpar, t.span, t.idx, model[0],
                        *world, beta, seg, float(ridge), *model[1:], float(h), int(substeps),
                        bool(want_logdet), jac, acc, buf.qs, buf.qds, buf.logdet, buf.status)
@@ -304,6 +308,8 @@ class PlanarFastPath:
         buf = self._consts.get(("rollout", K, H))
         ours = buf is not None and (points is buf.qs or points.base is buf.qs)
         out = buf.clear if ours else np.empty((K, H))
+        from hipbi_ros.core.fast.planar_rollout import planar_clearance
+
         planar_clearance(_f64(points), _f64(radii), sel, _f64(fc.sphere_centers),
                          _f64(fc.sphere_radii), _f64(fc.box_centers), _f64(fc.box_half), out)
         return out
@@ -360,10 +366,11 @@ def planar_rollout_world(fc) -> Optional[PlanarRolloutWorld]:
                               _f64(box_c), first[6], first[7])
 
 
-def warm_up_planar_kernels(rollout: bool = True) -> None:
+def warm_up_planar_kernels(rollout: bool = True, tick_only: bool = False) -> None:
     """Compile (or load from the cache) the planar kernels' entry points on a tiny problem:
     every expert kind once, the pull-backs alone, the fused step (with the logdet), and (with
-    ``rollout``, a planner's) the compiled rollout and its clearance."""
+    ``rollout``, a planner's) the compiled rollout and its clearance. ``tick_only``: the
+    fused step alone (ahead-of-time compiled: numba is not loaded)."""
     from hipbi_ros.core.rollout import forecast
     from hipbi_ros.core.types import Boxes, Context, Spheres
 
@@ -373,8 +380,11 @@ def warm_up_planar_kernels(rollout: bool = True) -> None:
     ctx = Context(np.zeros(2), spheres=Spheres(np.ones((1, 2)), np.ones(1), np.zeros((1, 2))),
                   boxes=Boxes(np.ones((1, 2)), np.ones((1, 2)), np.zeros((1, 2))))
     q, qd = np.full((1, 2), 0.1), np.full((1, 2), 0.2)
-    path.pullbacks_at(path.kinematics(q, qd), ctx)
     beta = np.full((1, 5), 0.2)
+    if tick_only:
+        path.step(q, qd, ctx, beta, 1e-6, True)
+        return
+    path.pullbacks_at(path.kinematics(q, qd), ctx)
     path.step(q, qd, ctx, beta, 1e-6, True)
     if not rollout:
         return

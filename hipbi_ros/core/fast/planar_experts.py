@@ -29,15 +29,10 @@ from hipbi_ros.core.fast import use_kernel_cache
 from hipbi_ros.core.fast.blend import lu_inplace, lu_solve
 from hipbi_ros.core.fast.experts import (BOXES, DAMPING, GOAL, SPHERES, barrier_gaussian,
                                          logaddexp0, nmax, nmin)
+from hipbi_ros.core.fast.layout import CURL, CURL_FIELDS, N2  # noqa: F401
 
 use_kernel_cache()  # before the first @njit: see hipbi_ros.core.fast
 
-#: Kernel kind of :class:`~hipbi_ros.core.experts.curl.Curl` (after the Panda's codes).
-CURL = 7
-#: ``fpar`` columns of the curl expert.
-CURL_FIELDS = ("sign", "gain", "softness", "weight")
-#: Joints (and workspace dimension) of the point mass: compile-time, so the loops unroll.
-N2 = 2
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
