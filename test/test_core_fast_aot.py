@@ -178,3 +178,15 @@ def test_a_controller_process_runs_without_numba():
                        cwd=ROOT, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.strip().splitlines()[-1] == "False False", r.stdout
+
+
+def test_the_build_command_works_beside_a_current_module(tmp_path):
+    """``python -m hipbi_ros.core.fast.aot`` (what ``make setup`` runs) also when a current
+    module is already loadable: the build must still warm numba's kernels, not use it."""
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    for _ in range(2):  # the second run has the first one's module beside it
+        r = subprocess.run([sys.executable, "-m", "hipbi_ros.core.fast.aot", "--out",
+                            str(tmp_path)], capture_output=True, text=True, env=env, cwd=ROOT,
+                           timeout=600)
+        assert r.returncode == 0, r.stderr[-2000:]
+    assert aot.load_from(str(tmp_path))[0] is not None

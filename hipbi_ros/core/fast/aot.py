@@ -126,14 +126,18 @@ def build(directory: str = HERE, verbose: bool = False) -> str:
         warnings.simplefilter("ignore")
         from numba.pycc import CC
 
-    saved = list(_LOADED)
-    _LOADED[:] = [(None, "building the ahead-of-time module")]  # warm the JIT kernels
+    # Warm the JIT kernels, not a module built before: the loader's state is that of the
+    # package module (under ``python -m`` this file also runs as __main__, a second copy).
+    from hipbi_ros.core.fast import aot as package
+
+    saved = list(package._LOADED)
+    package._LOADED[:] = [(None, "building the ahead-of-time module")]
     try:
         warm_up_limiter()
         warm_up_kernels(rollout=False)
         warm_up_planar_kernels(rollout=False)
     finally:
-        _LOADED[:] = saved
+        package._LOADED[:] = saved
     tag = _hash_int(fast.source_hash(HERE))
     cc = CC(MODULE)
     cc.output_dir = directory
