@@ -94,11 +94,16 @@ def available() -> bool:
 
 
 def tick_available() -> bool:
-    """Whether the controller's tick kernels can run: ahead of time compiled and current
-    (:mod:`~hipbi_ros.core.fast.aot`, without importing numba), or numba imports."""
+    """Whether the compiled path can serve: the controller's tick kernels ahead of time
+    compiled and current (:mod:`~hipbi_ros.core.fast.aot`) with numba installed for the
+    rest (found, not imported: a controller never needs it), or numba imports."""
+    import importlib.util
+
     from hipbi_ros.core.fast import aot
 
-    return aot.load() is not None or available()
+    if aot.load() is not None and importlib.util.find_spec("numba") is not None:
+        return True
+    return available()
 
 
 def import_error() -> Optional[str]:
