@@ -74,7 +74,7 @@ def test_the_panda_tick_equals_the_jit_kernel_to_the_bit(built):
     rng = np.random.default_rng(4)
     moved = 0
     for args in _panda_calls(rng, 60):
-        jit, ahead = _run(panda_step, args), _run(mod.panda_step, args)
+        jit, ahead = _run(panda_step, args), _run(mod["panda_step"], args)
         for i in (-5, -3, -2, -1):  # action, status, blended A and b
             np.testing.assert_array_equal(ahead[i], jit[i])
         moved += bool(np.any(jit[-5]))
@@ -93,7 +93,7 @@ def test_the_planar_tick_and_the_limiter_equal_the_jit_kernels(built):
         lim = [-np.ones(2), np.ones(2), np.ones(2), 2 * np.ones(2), 10 * np.ones(2),
                1.2 * np.ones(2), 2.5 * np.ones(2)]
         args = [*z, 0.01, *lim, np.empty(2)]
-        np.testing.assert_array_equal(_run(mod.limit_into, args)[-1],
+        np.testing.assert_array_equal(_run(mod["limit_into"], args)[-1],
                                       _run(limit_into, args)[-1])
     from hipbi_ros.core.experts.boxes import BoxAvoidance
     from hipbi_ros.core.experts.curl import Curl
@@ -120,9 +120,38 @@ def test_the_planar_tick_and_the_limiter_equal_the_jit_kernels(built):
                 rng.dirichlet(np.ones(5))[None], 1e-6, a_max, True, np.empty((1, 5, 2, 2)),
                 np.empty((1, 5, 2)), np.empty((1, 2)), np.zeros(1), np.empty(1, np.int64),
                 np.empty((1, 2, 2)), np.empty((1, 2))]
-        jit, ahead = _run(planar_step, args), _run(mod.planar_step, args)
+        jit, ahead = _run(planar_step, args), _run(mod["planar_step"], args)
         for x, y in zip(ahead[-7:], jit[-7:]):
             np.testing.assert_array_equal(x, y)
+
+
+def test_arguments_outside_the_signature_go_to_numba_not_to_the_compiled_code(built):
+    """pycc's functions do not check their arguments (a float32 array crashes them): the
+    wrapper does, and such a call is served by numba's kernel, with a warning."""
+    from hipbi_ros.core.fast.limiter import limit_into
+
+    _, mod = built
+    checked = mod["limit_into"]
+    one, z = np.ones(2), np.zeros(2)
+    good = [z, z, z, np.array([5.0, -5.0]), 0.01, -one, one, one, one, 10 * one, one, one,
+            np.empty(2)]
+    assert checked.matches(good)
+    bad_cases = {
+        "float32": [np.zeros(2, np.float32)] + good[1:],
+        "strided": [np.zeros(4)[::2]] + good[1:],
+        "2-D": [np.zeros((1, 2))] + good[1:],
+        "int dt": good[:4] + [1] + good[5:],
+        "list": [[0.0, 0.0]] + good[1:],
+        "too few": good[:-1],
+    }
+    for what, args in bad_cases.items():
+        assert not checked.matches(args), what
+    strided = np.array([0.3, 9.0, -0.2, 9.0])[::2]  # read as contiguous it would be wrong
+    out, ref = np.empty(2), np.empty(2)
+    with pytest.warns(RuntimeWarning, match="outside its ahead-of-time signature"):
+        checked(strided, *good[1:-1], out)
+    limit_into(np.ascontiguousarray(strided), *good[1:-1], ref)
+    np.testing.assert_array_equal(out, ref)
 
 
 def test_a_module_built_from_other_sources_is_refused(built, tmp_path):

@@ -16,6 +16,13 @@ JIT kernels serve until it is rebuilt (``make setup`` builds it; or
 ``python -m hipbi_ros.core.fast.aot``). ``HIPBI_AOT=0`` in the environment keeps the JIT
 kernels. Both compile the same numba code, so they give the same results to the bit
 (``test/test_core_fast_aot.py``).
+
+Unlike numba's dispatchers, the functions of a ``pycc`` module do not check their
+arguments: a float32 or a strided array is read as if it were the compiled type (wrong
+numbers or a crash). :func:`tick_kernel` therefore wraps each one in a check of every
+argument against the signature it was compiled for (dtype, dimensions, C order; written
+beside the module as ``_tick_aot.json``), about 5 us per call, and hands any call that
+does not match to numba's kernel instead.
 """
 
 from __future__ import annotations
@@ -24,10 +31,14 @@ import argparse
 import importlib.machinery
 import importlib.util
 import inspect
+import json
 import os
 import sys
 import time
+import warnings
 from typing import Optional
+
+import numpy as np
 
 from hipbi_ros.core import fast
 
@@ -56,9 +67,64 @@ def module_path(directory: str = HERE) -> str:
     return os.path.join(directory, MODULE + importlib.machinery.EXTENSION_SUFFIXES[0])
 
 
+def spec_path(directory: str = HERE) -> str:
+    """Path of the argument signatures written beside the module."""
+    return os.path.join(directory, MODULE + ".json")
+
+
+#: Scalar kinds of the signatures (:func:`_arg_spec`) -> the Python type callers pass.
+_SCALARS = {"bool": bool, "float": float, "int": int}
+
+
+def _arg_spec(t) -> list:
+    """A numba argument type as ``[kind, dtype, ndim]`` (kind "array" or a scalar kind)."""
+    from numba import types
+
+    if isinstance(t, types.Array):
+        if t.layout != "C":
+            raise TypeError(f"{t}: only C-ordered arrays are exported")
+        return ["array", str(np.dtype(str(t.dtype))), int(t.ndim)]
+    for kind, nb in (("bool", types.boolean), ("float", types.float64), ("int", types.int64)):
+        if t == nb:
+            return [kind, "", 0]
+    raise TypeError(f"{t}: not an exported argument type")
+
+
+class _Checked:
+    """An ahead-of-time function behind a check of its arguments (see the module docstring);
+    a call that does not match goes to numba's kernel (once-warned)."""
+
+    def __init__(self, name: str, fn, spec: list):
+        self.name, self._fn = name, fn
+        self._spec = [(kind, np.dtype(dt) if kind == "array" else _SCALARS[kind], nd)
+                      for kind, dt, nd in spec]
+        self._jit = None
+
+    def matches(self, args) -> bool:
+        if len(args) != len(self._spec):
+            return False
+        for a, (kind, t, nd) in zip(args, self._spec):
+            if kind == "array":
+                if (type(a) is not np.ndarray or a.dtype != t or a.ndim != nd
+                        or not a.flags.c_contiguous):
+                    return False
+            elif type(a) is not t:
+                return False
+        return True
+
+    def __call__(self, *args):
+        if self.matches(args):
+            return self._fn(*args)
+        if self._jit is None:
+            warnings.warn(f"{self.name}: arguments outside its ahead-of-time signature; "
+                          "numba's kernel serves this call", RuntimeWarning, stacklevel=2)
+            self._jit = _jit_kernel(self.name)
+        return self._jit(*args)
+
+
 def load_from(directory: str = HERE, sources: str = HERE):
     """Import the extension from ``directory`` if it was built from the sources in
-    ``sources``; returns ``(module or None, reason or None)``."""
+    ``sources``; returns ``({name: checked function} or None, reason or None)``."""
     path = module_path(directory)
     if not os.path.isfile(path):
         return None, f"{os.path.relpath(path)} is not built (python -m hipbi_ros.core.fast.aot)"
@@ -76,11 +142,21 @@ def load_from(directory: str = HERE, sources: str = HERE):
     missing = [name for name, _, _ in EXPORTS if not hasattr(mod, name)]
     if missing:
         return None, f"{os.path.relpath(path)} lacks {missing}"
-    return mod, None
+    try:
+        with open(spec_path(directory)) as f:
+            spec = json.load(f)
+        if spec.get("source_hash") != want:
+            raise ValueError("built from other sources")
+        checked = {name: _Checked(name, getattr(mod, name), spec["args"][name])
+                   for name, _, _ in EXPORTS}
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        return None, f"{os.path.relpath(spec_path(directory))}: {type(e).__name__}: {e}"
+    return checked, None
 
 
 def load():
-    """The extension module of this package, or None (cached; see :func:`aot_reason`)."""
+    """The checked functions of this package's extension module, ``{name: callable}``, or
+    None (cached; see :func:`aot_reason`)."""
     if not _LOADED:
         if os.environ.get(ENV_SWITCH, "1").strip().lower() in ("0", "false", "no", "off"):
             _LOADED.append((None, f"{ENV_SWITCH}=0"))
@@ -96,11 +172,16 @@ def aot_reason() -> Optional[str]:
 
 
 def tick_kernel(name: str):
-    """The tick kernel ``name`` (one of :data:`EXPORTS`): ahead-of-time compiled when
-    :func:`load` has it, else numba's JIT dispatcher (which imports numba)."""
-    mod = load()
-    if mod is not None:
-        return getattr(mod, name)
+    """The tick kernel ``name`` (one of :data:`EXPORTS`): ahead-of-time compiled, behind
+    its argument check, when :func:`load` has it; else numba's JIT dispatcher (which
+    imports numba)."""
+    checked = load()
+    if checked is not None and name in checked:
+        return checked[name]
+    return _jit_kernel(name)
+
+
+def _jit_kernel(name: str):
     for exported, module, function in EXPORTS:
         if exported == name:
             return getattr(importlib.import_module(module), function)
@@ -114,8 +195,6 @@ def build(directory: str = HERE, verbose: bool = False) -> str:
     kernels (the runtime's types: the tests hold that nothing else compiles), so the
     exported functions accept exactly what the controller passes.
     """
-    import warnings
-
     from numba import types
 
     from hipbi_ros.core.fast.limiter import warm_up_limiter
@@ -142,12 +221,14 @@ def build(directory: str = HERE, verbose: bool = False) -> str:
     cc = CC(MODULE)
     cc.output_dir = directory
     cc.verbose = verbose
+    specs = {}
     for exported, module, function in EXPORTS:
         dispatcher = getattr(importlib.import_module(module), function)
         if len(dispatcher.signatures) != 1:
             raise RuntimeError(f"{module}.{function}: expected one compiled signature after "
                                f"warm_up, got {len(dispatcher.signatures)}")
         names = list(inspect.signature(dispatcher.py_func).parameters)
+        specs[exported] = [_arg_spec(t) for t in dispatcher.signatures[0]]
         scope = {"kernel": dispatcher}
         exec(f"def {exported}({', '.join(names)}):\n    kernel({', '.join(names)})\n", scope)
         cc.export(exported, types.void(*dispatcher.signatures[0]))(scope[exported])
@@ -155,6 +236,8 @@ def build(directory: str = HERE, verbose: bool = False) -> str:
     exec(f"def source_hash():\n    return {tag}\n", scope)
     cc.export("source_hash", "i8()")(scope["source_hash"])
     cc.compile()
+    with open(spec_path(directory), "w") as f:
+        json.dump({"source_hash": tag, "args": specs}, f, indent=1)
     return module_path(directory)
 
 
