@@ -99,15 +99,24 @@ class _Checked:
         self._spec = [(kind, np.dtype(dt) if kind == "array" else _SCALARS[kind], nd)
                       for kind, dt, nd in spec]
         self._jit = None
+        # The arrays of the last call that matched, by position. A caller passes the same
+        # constant and work arrays on every tick: those are checked once, the others
+        # (state, context, temperatures) on every call. An array's dtype, dimensions and
+        # order are fixed for the object's life (our code never assigns them in place).
+        self._seen = [None] * len(self._spec)
 
     def matches(self, args) -> bool:
         if len(args) != len(self._spec):
             return False
-        for a, (kind, t, nd) in zip(args, self._spec):
+        seen = self._seen
+        for i, (a, (kind, t, nd)) in enumerate(zip(args, self._spec)):
             if kind == "array":
+                if a is seen[i]:
+                    continue
                 if (type(a) is not np.ndarray or a.dtype != t or a.ndim != nd
                         or not a.flags.c_contiguous):
                     return False
+                seen[i] = a  # valid on its own, whatever the other arguments are
             elif type(a) is not t:
                 return False
         return True
