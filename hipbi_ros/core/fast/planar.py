@@ -31,7 +31,6 @@ from hipbi_ros.core.experts.goal import GoalAttractor
 from hipbi_ros.core.experts.spheres import SphereAvoidance
 from hipbi_ros.core.experts.velocity_limits import VelocityLimits
 from hipbi_ros.core.fast import layout as kx
-from hipbi_ros.core.fast import layout as kp
 from hipbi_ros.core.fast.aot import tick_kernel
 from hipbi_ros.core.fast.panda import ExpertTable, Unsupported, _f64, _indices, _scalar, _vector
 from hipbi_ros.core.models.point_mass import PointMass
@@ -40,7 +39,7 @@ from hipbi_ros.core.types import Kinematics, Pullback
 #: Expert class -> kernel kind. Exact classes only: a subclass may change the math.
 KINDS = {
     GoalAttractor: kx.GOAL,
-    Curl: kp.CURL,
+    Curl: kx.CURL,
     SphereAvoidance: kx.SPHERES,
     BoxAvoidance: kx.BOXES,
     Damping: kx.DAMPING,
@@ -82,8 +81,8 @@ def planar_table(experts, P: int = 1) -> ExpertTable:
         if kind == kx.GOAL:
             fpar[i, :6] = [_scalar(e, f) for f in kx.GOAL_FIELDS]
             sel = _point(e, P)
-        elif kind == kp.CURL:
-            fpar[i, :4] = [_scalar(e, f) for f in kp.CURL_FIELDS]
+        elif kind == kx.CURL:
+            fpar[i, :4] = [_scalar(e, f) for f in kx.CURL_FIELDS]
             sel = _point(e, P)
         elif kind == kx.DAMPING:
             fpar[i, :5] = [_scalar(e, f) for f in kx.DAMP_FIELDS]
@@ -146,6 +145,7 @@ class PlanarFastPath:
         self.table = planar_table(experts, 1)
         self.expert_ids = [id(e) for e in experts]
         self._consts: dict = {}
+        self._step = None  # the tick kernel, looked up at the first step()
 
     @property
     def radii(self) -> np.ndarray:
@@ -221,10 +221,11 @@ class PlanarFastPath:
         A, b = np.empty((K, E, _D, _D)), np.empty((K, E, _D))
         a, logdet, status = np.empty((K, _D)), np.zeros(K), np.empty(K, dtype=np.int64)
         A_sum, b_sum = np.empty((K, _D, _D)), np.empty((K, _D))
-        step = tick_kernel("planar_step")  # ahead-of-time compiled when built
-        step(t.kinds, t.fpar, t.vpar, t.span, t.idx, q.reshape(K, 1, _D), qd.reshape(K, 1, _D),
-             jac, acc, qd, model[0], *arrs, beta, float(ridge), model[1], bool(want_logdet), A,
-             b, a, logdet, status, A_sum, b_sum)
+        if self._step is None:
+            self._step = tick_kernel("planar_step")  # ahead-of-time compiled when built
+        self._step(t.kinds, t.fpar, t.vpar, t.span, t.idx, q.reshape(K, 1, _D),
+                   qd.reshape(K, 1, _D), jac, acc, qd, model[0], *arrs, beta, float(ridge),
+                   model[1], bool(want_logdet), A, b, a, logdet, status, A_sum, b_sum)
         bad = np.flatnonzero(status)
         if bad.size:  # a zero pivot: numpy's own solve (its least-squares fallback)
             a[bad] = self.model.clip_acceleration(solve_spd(A_sum[bad], b_sum[bad], ridge))
