@@ -190,7 +190,8 @@ def test_the_controllers_inputs_come_through_its_input_thread_with_its_remapping
         rclpy.try_shutdown()
 
 
-def test_an_input_callback_that_raises_is_reported_and_the_input_thread_goes_on():
+@pytest.mark.parametrize("kind", ["waitset", "single"])
+def test_an_input_callback_that_raises_is_reported_and_the_input_thread_goes_on(kind):
     import time
 
     from std_msgs.msg import String
@@ -208,7 +209,7 @@ def test_an_input_callback_that_raises_is_reported_and_the_input_thread_goes_on(
             if msg.data == "bad":
                 raise RuntimeError("callback bug")
 
-        inp = InputNode(owner, "single", errors.append)
+        inp = InputNode(owner, kind, errors.append)
         inp.subscribe(String, "chatter", callback, 10)
         inp.start()
         pub_node = rclpy.create_node("test_talker")
@@ -223,6 +224,46 @@ def test_an_input_callback_that_raises_is_reported_and_the_input_thread_goes_on(
         if inp is not None:
             inp.stop()
             inp.stop()  # idempotent
+        for n in (pub_node, owner):
+            if n is not None:
+                n.destroy_node()
+        rclpy.try_shutdown()
+
+
+def test_the_waitset_input_thread_takes_every_subscription_also_one_added_after_start():
+    import time
+
+    from std_msgs.msg import String
+
+    from hipbi_ros.nodes.lifecycle import InputNode
+
+    with pytest.raises(ValueError, match="'bogus' is not one of"):
+        InputNode(None, "bogus")
+    rclpy.init(args=[])
+    owner = pub_node = inp = None
+    try:
+        owner = rclpy.create_node("test_owner_ws")
+        seen = []
+        inp = InputNode(owner, "waitset", lambda e: seen.append(("error", e)))
+        inp.subscribe(String, "a", lambda m: seen.append(("a", m.data)), 10)
+        inp.start()
+        inp.subscribe(String, "b", lambda m: seen.append(("b", m.data)), 10)  # after start
+        pub_node = rclpy.create_node("test_talker_ws")
+        pubs = {t: pub_node.create_publisher(String, f"/{t}", 10) for t in "ab"}
+        t_end = time.monotonic() + 10.0
+        while {k for k, _ in seen} != {"a", "b"} and time.monotonic() < t_end:
+            for t, pub in pubs.items():
+                pub.publish(String(data=t * 3))
+            time.sleep(0.02)
+        assert ("a", "aaa") in seen and ("b", "bbb") in seen, seen
+        assert not [x for x in seen if x[0] == "error"]
+        t0 = time.monotonic()
+        inp.stop()
+        assert time.monotonic() - t0 < 0.5  # the wait ends within POLL
+        assert not inp._thread.is_alive()
+    finally:
+        if inp is not None:
+            inp.stop()
         for n in (pub_node, owner):
             if n is not None:
                 n.destroy_node()

@@ -661,6 +661,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--population", type=int, default=128, help="Panda target population")
     p.add_argument("--ros-duration", type=float, default=20.0, help="ROS measurement [s]")
     p.add_argument("--domain-id", type=int, default=93, help="ROS_DOMAIN_ID of the ROS run")
+    p.add_argument("--controller-param", action="append", default=[], metavar="NAME:=VALUE",
+                   help="extra parameter of the ROS run's controller nodes (repeatable), "
+                        "e.g. controller.executor:=single for an A/B")
     p.add_argument("--peers-python", default=None, help="interpreter that has the peers")
     p.add_argument("--table1", default=os.path.join(ROOT, "runs", "table1"),
                    help="folder of the Table I run (results.json)")
@@ -788,8 +791,9 @@ def run(a) -> dict:
             ros["panda_dynamic"] = not_measured(f"Panda nodes need a Panda config ({source})")
         for i, (name, wctx) in enumerate(runs):
             try:
-                ros[name] = ros_measure(a.ros_duration, a.domain_id + i,
-                                        os.path.join(a.out, "logs"), name, wctx)
+                ros[name] = ros_measure(
+                    a.ros_duration, a.domain_id + i, os.path.join(a.out, "logs"), name, wctx,
+                    controller_args=[x for v in a.controller_param for x in ("-p", v)])
             except Exception as e:  # noqa: BLE001 - report and go on with the rest
                 ros[name] = not_measured(f"{type(e).__name__}: {e}")
         main_run = next((ros[k] for k in ("panda_dynamic", "maze")

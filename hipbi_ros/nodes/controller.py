@@ -316,7 +316,10 @@ def main(args=None):
     init_or_exit("controller", args, signal_handler_options=SignalHandlerOptions.NO)
     node = create_or_exit("controller", Controller)
     install_stop_handlers(node.request_stop)
-    executor = make_executor(node.params["controller.executor"])
+    # The node's own executor (parameters, services, the diagnostics timer) wakes about once
+    # a second: a wait set of its own would buy nothing there.
+    executor = make_executor("events" if node.params["controller.executor"] == "events"
+                             else "single")
     executor.add_node(node)
     grace = float(node.params["controller.stop_timeout"]) + 1.0
     try:

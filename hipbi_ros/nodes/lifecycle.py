@@ -162,6 +162,10 @@ def make_executor(kind: str, context=None):
     raise ValueError(f"executor: {kind!r} is not one of 'events', 'single'")
 
 
+#: Kinds of :class:`InputNode`'s loop: its own bare wait set, or an rclpy executor.
+INPUT_KINDS = ("waitset", "single", "events")
+
+
 class InputNode:
     """A hidden helper node that takes a node's subscriptions, spun by a thread of its own.
 
@@ -174,6 +178,13 @@ class InputNode:
     services, timers and publishers on its own executor, which then wakes about once a
     second, so the two threads rarely contend for the GIL.
 
+    ``kind``: ``waitset`` (default) waits on rcl's wait set directly (:meth:`_spin_waitset`):
+    the same rcl wait, take and callback as the ``SingleThreadedExecutor``, without its
+    per-wake Python (entity filters, handle contexts, a new wait set, a task per message):
+    at a 1 kHz JointState stream from another process, 84-88 against 226-272 us of the
+    subscriber's process CPU per message (README "Speed"). ``single`` / ``events``: that
+    rclpy executor (:func:`make_executor`).
+
     The subscriptions get no QoS event handlers: a best-effort, volatile subscriber with
     default deadline and liveliness (every subscriber of this stack, :mod:`qos`) is
     compatible with any publisher, so rclpy's incompatible-QoS handlers could never fire.
@@ -185,16 +196,22 @@ class InputNode:
 
     Args:
         owner: the node whose inputs these are (its context, namespace and remappings).
-        kind: executor kind (:func:`make_executor`).
+        kind: one of :data:`INPUT_KINDS`.
         on_error: called with an exception a callback raised (the thread goes on).
     """
 
-    def __init__(self, owner, kind: str = "single", on_error: Callable = None):
+    #: Longest wait [s] before the thread looks at its stop flag and the context again.
+    POLL = 0.05
+
+    def __init__(self, owner, kind: str = "waitset", on_error: Callable = None):
         import threading
 
         from rclpy.parameter import Parameter
 
+        if kind not in INPUT_KINDS:
+            raise ValueError(f"input executor: {kind!r} is not one of {INPUT_KINDS}")
         self.owner = owner
+        self.kind = kind
         self.node = rclpy.create_node(
             f"_{owner.get_name()}_input", namespace=owner.get_namespace(),
             context=owner.context, use_global_arguments=False,
@@ -205,8 +222,11 @@ class InputNode:
         self._parked = list(self.node.waitables)  # given back before destroy_node
         for w in self._parked:
             self.node.remove_waitable(w)
-        self.executor = make_executor(kind, owner.context)
-        self.executor.add_node(self.node)
+        self.executor = None
+        if kind != "waitset":
+            self.executor = make_executor(kind, owner.context)
+            self.executor.add_node(self.node)
+        self._subs = []  # in the order subscribed: the order callbacks run in one wake
         self.on_error = on_error
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name=self.node.get_name(),
@@ -216,26 +236,91 @@ class InputNode:
         """A subscription to ``topic`` (resolved as the owner would) on the helper node."""
         from rclpy.event_handler import SubscriptionEventCallbacks
 
-        return self.node.create_subscription(
+        sub = self.node.create_subscription(
             msg_type, self.owner.resolve_topic_name(topic), callback, qos_profile,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+        self._subs.append(sub)
+        return sub
 
     def start(self) -> None:
         self._thread.start()
 
+    def _running(self) -> bool:
+        return not self._stop.is_set() and self.owner.context.ok()
+
+    def _failed(self, e: Exception) -> bool:
+        """A callback or the wait raised: True to end the thread (shutting down)."""
+        if not self.owner.context.ok() or self._stop.is_set():
+            return True
+        if self.on_error is not None:
+            self.on_error(e)
+        return False
+
     def _spin(self) -> None:
+        if self.executor is None:
+            self._spin_waitset()
+            return
         from rclpy.executors import ExternalShutdownException
 
-        while not self._stop.is_set() and self.owner.context.ok():
+        while self._running():
             try:
-                self.executor.spin_once(timeout_sec=0.05)
+                self.executor.spin_once(timeout_sec=self.POLL)
             except (ExternalShutdownException, KeyboardInterrupt):
                 break
             except Exception as e:  # noqa: BLE001 - shut down mid-take, or a callback bug
-                if not self.owner.context.ok() or self._stop.is_set():
+                if self._failed(e):
                     break
-                if self.on_error is not None:
-                    self.on_error(e)
+
+    def _spin_waitset(self) -> None:
+        """Wait on the subscriptions, take one message from each ready one and run its
+        callback (in the order subscribed), as ``SingleThreadedExecutor.spin_once`` does for
+        subscriptions. The context's and the subscriptions' handles are held while the thread
+        runs, so that neither is destroyed under a wait or a take (:meth:`stop` joins the
+        thread before it destroys the node); a subscription added later joins at the next
+        wake."""
+        from contextlib import ExitStack
+
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+        timeout_ns = int(self.POLL * 1e9)
+        with ExitStack() as held:
+            try:
+                ctx = self.owner.context.handle
+                held.enter_context(ctx)
+            except Exception:  # noqa: BLE001 - the context is gone already
+                return
+            subs, handles, wait_set = [], [], None
+            while self._running():
+                try:
+                    if len(subs) != len(self._subs):  # new subscriptions: a new wait set
+                        for sub in self._subs[len(subs):]:
+                            held.enter_context(sub.handle)
+                            handles.append(sub.handle)
+                            subs.append(sub)
+                        wait_set = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, ctx)
+                    if not subs:
+                        self._stop.wait(self.POLL)
+                        continue
+                    wait_set.clear_entities()
+                    for h in handles:
+                        wait_set.add_subscription(h)
+                    wait_set.wait(timeout_ns)
+                    ready = wait_set.get_ready_entities("subscription")
+                    if not ready:
+                        continue
+                    for sub, h in zip(subs, handles):
+                        if h.pointer not in ready:
+                            continue
+                        taken = h.take_message(sub.msg_type, sub.raw)
+                        if taken is not None:
+                            try:
+                                sub.callback(taken[0])
+                            except Exception as e:  # noqa: BLE001 - a callback bug
+                                if self._failed(e):
+                                    return
+                except Exception as e:  # noqa: BLE001 - shut down mid-wait or mid-take
+                    if self._failed(e):
+                        return
 
     def stop(self, timeout: float = 1.0) -> None:
         """End the thread, then destroy the helper node (idempotent)."""
@@ -245,10 +330,11 @@ class InputNode:
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout)
         if self.node is not None:
-            try:
-                self.executor.shutdown(timeout_sec=0.5)
-            except Exception:  # noqa: BLE001 - the context is already gone
-                pass
+            if self.executor is not None:
+                try:
+                    self.executor.shutdown(timeout_sec=0.5)
+                except Exception:  # noqa: BLE001 - the context is already gone
+                    pass
             for w in self._parked:  # destroy_node removes them itself
                 self.node.add_waitable(w)
             self.node.destroy_node()

@@ -62,13 +62,15 @@ NODE_PARAMETERS = {
         "period or a thread hand-over; a state under half a period after a tick waits for the "
         "next one."),
     "controller.executor": NodeParameter(
-        "single", "rclpy executor of the controller's input thread (its subscriptions, on "
-        "the hidden node _controller_input): 'single' (SingleThreadedExecutor) or 'events' "
-        "(rclpy's experimental EventsExecutor, callbacks dispatched from C++: less "
-        "per-message overhead, but in the network-cut fault test its controller twice saw "
-        "its own robot's state stream stall past controller.state_timeout, 2 of 6 runs, "
-        "measured before the input thread; 'single' 0 of 5).",
-        choices=("single", "events")),
+        "waitset", "how the controller's input thread (its subscriptions, on the hidden node "
+        "_controller_input) waits: 'waitset' (rcl's wait set directly: the "
+        "SingleThreadedExecutor's wait, take and callback without its Python per wake; about "
+        "a third of its CPU per message), 'single' (SingleThreadedExecutor) or 'events' "
+        "(rclpy's experimental EventsExecutor, callbacks dispatched from C++, also for the "
+        "node's own executor; in the network-cut fault test its controller twice saw its own "
+        "robot's state stream stall past controller.state_timeout, 2 of 6 runs, measured "
+        "before the input thread; 'single' 0 of 5).",
+        choices=("waitset", "single", "events")),
     "controller.command_mode": NodeParameter(
         "velocity", "what the command topic carries: integrated joint velocities or "
         "positions (ros2_control forward_velocity/position controller).",
