@@ -1,7 +1,8 @@
 """sim_bridge node: steps a simulation at ``sim.rate`` and publishes it as ROS topics.
 
 Each tick applies the latest commanded acceleration (``/hipbi/reference`` accelerations,
-converted to model units) for one tick (planar: one world step per tick), then publishes
+converted to model units; the newest reference that passes the checks, taken when the tick
+starts) for one tick (planar: one world step per tick), then publishes
 ``/joint_states``, the goal and obstacles (``/world/*`` PointCloud2 with velocities, and
 ``/world/markers`` for RViz at 10 Hz), ``/clock`` if ``sim.publish_clock`` and episode events
 on ``/sim/events`` (``std_msgs/String`` JSON: ``ready``, ``start``, ``collision``,
@@ -20,7 +21,6 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import String
@@ -30,7 +30,7 @@ from visualization_msgs.msg import MarkerArray
 from hipbi_ros.core.exceptions import HipbiError
 from hipbi_ros.nodes import conversions as conv
 from hipbi_ros.nodes import qos, topics
-from hipbi_ros.nodes.lifecycle import spin_node
+from hipbi_ros.nodes.lifecycle import InputNode, spin_node
 from hipbi_ros.nodes.conversions import message_class
 from hipbi_ros.nodes.params import ScenarioParameters, time_scale
 from hipbi_ros.nodes.timing import DeadlineLoop, Meter, diagnostic_array, log_errors
@@ -54,7 +54,6 @@ class SimBridge(Node):
         self.accel = np.zeros(len(self.sim.joint_names))
         self.accel_stamp = 0
         self.accel_tick = -1
-        self.reference_raw = None
         self.rejected = 0
         self.tick_count = 0
         self.started = False
@@ -76,9 +75,12 @@ class SimBridge(Node):
         self.events_pub = pub(String, topics.EVENTS, qos.EVENT_PUB)
         self.diag_pub = pub(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAG_PUB)
         self.clock_pub = pub(Clock, topics.CLOCK, 10) if p["sim.publish_clock"] else None
-        self.create_subscription(
-            JointTrajectory, topics.REFERENCE, self.reference_callback, qos.STREAM_SUB,
-            event_callbacks=qos.event_callbacks(self, topics.REFERENCE), raw=True)
+        # The controller's references are taken when a tick starts (InputNode "poll"): the
+        # newest one that passes the checks, deserialised once, none of the others (no
+        # callback per reference at the controller's rate).
+        self.input = InputNode(self, "poll", log_errors(self, "input callback"))
+        self.input.subscribe(JointTrajectory, topics.REFERENCE, self.reference_input,
+                             qos.STREAM_SUB, newest_valid=True)
         self.create_timer(p["diagnostics.period"], self.diagnostics_callback)
         self.create_timer(0.1, self.markers_callback)
         self.create_timer(0.1, self.wait_callback)
@@ -93,25 +95,18 @@ class SimBridge(Node):
 
     # ------------------------------------------------------------------ inputs
 
-    def reference_callback(self, data: bytes) -> None:
-        # Raw bytes: only the newest command is used, so deserialise once per tick, not at
-        # the controller's rate (see take_reference).
-        self.reference_raw = data
+    def reference_input(self, msg: JointTrajectory) -> bool:
+        """A reference taken by the tick's poll, newest first: True if it is used."""
         self.waiting.discard(topics.REFERENCE)
-
-    def take_reference(self) -> None:
-        data, self.reference_raw = self.reference_raw, None
-        if data is None:
-            return
         try:
-            msg = deserialize_message(data, JointTrajectory)
             a, stamp = conv.acceleration_from_reference(msg, self.sim.joint_names)
         except HipbiError as e:
             self.rejected += 1
             self.get_logger().warning(f"{topics.REFERENCE}: rejected: {e}",
                                       throttle_duration_sec=2.0)
-            return
+            return False
         self.accel, self.accel_stamp, self.accel_tick = a, stamp, self.tick_count
+        return True
 
     def wait_callback(self) -> None:
         """Subscribe (raw) to the start_after topics once their type is known."""
@@ -140,7 +135,7 @@ class SimBridge(Node):
                 and self.state_pub.get_subscription_count() >= self.min_state_subscribers):
             self.started = True
             self.event("start")
-        self.take_reference()
+        self.input.poll()
         if self.started and not sim.done:
             fresh = self.tick_count - self.accel_tick <= 5
             a = self.accel / self.ts**2 if fresh else np.zeros_like(self.accel)
@@ -218,6 +213,8 @@ class SimBridge(Node):
     def destroy_node(self):
         if hasattr(self, "loop"):
             self.loop.stop()
+        if hasattr(self, "input"):
+            self.input.stop()
         if hasattr(self, "sim") and hasattr(self.sim, "close"):
             self.sim.close()
         super().destroy_node()

@@ -134,10 +134,18 @@ def test_malformed_messages_at_high_rate_on_every_input_do_not_disturb_an_episod
     sim = F.diag_values(bag, "hipbi_ros: sim_bridge")[-1][1]
     for topic in F.FUZZ_TOPICS[:5]:
         assert int(ctrl.get(f"rejected{topic.replace('/', '.')}", 0)) > 50, (topic, ctrl)
-    for topic in F.FUZZ_TOPICS[:4]:
+    for topic in F.FUZZ_TOPICS[1:4]:
         assert int(plan.get(f"rejected{topic.replace('/', '.')}", 0)) > 50, (topic, plan)
-    # The bridge deserialises only the newest reference of each tick (by design), so it sees
-    # a fuzzed one only when that lands last before a tick: a count >= 0, timing-dependent.
+    # The planner takes its joint states once per cycle, newest first until one passes the
+    # checks (InputNode "poll", newest_valid): it counts only the fuzzed states newer than the
+    # newest good one (63 and 70 in two runs), but it must still plan from good states at
+    # its rate, never skipping a cycle for want of one.
+    assert int(plan.get("rejected.joint_states", 0)) > 0, plan
+    assert int(plan["skipped_stale_state"]) == 0, plan
+    assert float(plan["rate_hz"]) > 0.9 * float(plan["target_rate_hz"]), plan
+    # The bridge takes the newest valid reference of each tick (by design), so it counts a
+    # fuzzed one only when that lands after the last good one before a tick: a count >= 0,
+    # timing-dependent.
     assert int(sim["rejected./hipbi/reference"]) >= 0, sim
     print("rejected: controller " + ", ".join(
         f"{k[9:]}={v}" for k, v in ctrl.items() if k.startswith("rejected.")) +

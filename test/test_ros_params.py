@@ -268,3 +268,62 @@ def test_the_waitset_input_thread_takes_every_subscription_also_one_added_after_
             if n is not None:
                 n.destroy_node()
         rclpy.try_shutdown()
+
+
+def test_a_poll_input_takes_its_messages_only_when_asked_newest_valid_first():
+    import time
+
+    from std_msgs.msg import String
+
+    from hipbi_ros.nodes import qos
+    from hipbi_ros.nodes.lifecycle import InputNode
+
+    rclpy.init(args=[])
+    owner = pub_node = inp = None
+    try:
+        owner = rclpy.create_node("test_owner_poll")
+        seen, tried, errors = [], [], []
+
+        def newest(msg):  # accepts only even numbers, like a state check
+            tried.append(msg.data)
+            return int(msg.data) % 2 == 0
+
+        inp = InputNode(owner, "poll", errors.append)
+        inp.subscribe(String, "s", newest, qos.STREAM_SUB, newest_valid=True)
+        inp.subscribe(String, "w", lambda m: seen.append(m.data), qos.STREAM_SUB)
+        inp.start()  # no thread: nothing is taken until poll()
+        assert not inp._thread.is_alive()
+        pub_node = rclpy.create_node("test_talker_poll")
+        pubs = {t: pub_node.create_publisher(String, f"/{t}", qos.STREAM_PUB) for t in "sw"}
+        t_end = time.monotonic() + 10.0
+        while (min(p.get_subscription_count() for p in pubs.values()) == 0
+               and time.monotonic() < t_end):
+            time.sleep(0.01)
+        time.sleep(0.2)
+        for i in range(20):  # 0 .. 18 even, 19 odd: the newest valid is 18
+            pubs["s"].publish(String(data=str(i)))
+            pubs["w"].publish(String(data=str(i)))
+        time.sleep(0.3)
+        assert tried == [] and seen == []  # no callback between polls
+        t_end = time.monotonic() + 5.0
+        while len(seen) < 20 and time.monotonic() < t_end:
+            inp.poll()
+            time.sleep(0.05)
+        assert tried == ["19", "18"], tried  # newest first, stops at the first accepted
+        assert seen == [str(i) for i in range(20)]  # the others in arrival order
+        assert inp.poll() == 0 and not errors
+        other = InputNode(owner, "waitset")
+        try:
+            with pytest.raises(RuntimeError, match="runs its own thread"):
+                other.poll()
+            with pytest.raises(ValueError, match="newest_valid needs the 'poll' input"):
+                other.subscribe(String, "x", print, 10, newest_valid=True)
+        finally:
+            other.stop()
+    finally:
+        if inp is not None:
+            inp.stop()
+        for n in (pub_node, owner):
+            if n is not None:
+                n.destroy_node()
+        rclpy.try_shutdown()

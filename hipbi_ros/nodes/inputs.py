@@ -41,7 +41,9 @@ class WorldInputs:
             None: no check.
         config: clock tolerance and obstacle timeout (defaults of SafetyConfig if None).
         input_node: an :class:`~hipbi_ros.nodes.lifecycle.InputNode` to subscribe on (its
-            own thread: the controller); None: on ``node``, with QoS event logging.
+            own thread: the controller; ``poll``, taken when the owner asks: the planner,
+            which keeps the newest valid joint state of a deep queue); None: on ``node``,
+            with QoS event logging.
     """
 
     def __init__(self, node, joint_names, dim: int, time_scale: float,
@@ -77,8 +79,17 @@ class WorldInputs:
             def sub(msg_type, topic, callback, profile):
                 return node.create_subscription(msg_type, topic, callback, profile,
                                                 event_callbacks=qos.event_callbacks(node, topic))
+        if input_node is not None and input_node.kind == "poll":
+            # Taken when the owner asks (the planner's cycle): the newest valid state of the
+            # queue (deep enough for a cycle of a 1 kHz stream), not each of them.
+            state_sub = input_node.subscribe(JointState, topics.JOINT_STATES,
+                                             self.joint_state_callback, qos.STREAM_SUB,
+                                             newest_valid=True)
+        else:
+            state_sub = sub(JointState, topics.JOINT_STATES, self.joint_state_callback,
+                            qos.STATE_SUB)
         self._subs = [
-            sub(JointState, topics.JOINT_STATES, self.joint_state_callback, qos.STATE_SUB),
+            state_sub,
             sub(PointCloud2, topics.GOAL, self.goal_callback, qos.WORLD_SUB),
             sub(PointCloud2, topics.SPHERES, self.spheres_callback, qos.WORLD_SUB),
             sub(PointCloud2, topics.BOXES, self.boxes_callback, qos.WORLD_SUB),
@@ -103,7 +114,8 @@ class WorldInputs:
         self.gates[key].check(stamp_ns / 1e9, ros_now)
         return receiver_stamp(stamp_ns / 1e9, ros_now, self.local_now())
 
-    def joint_state_callback(self, msg: JointState) -> None:
+    def joint_state_callback(self, msg: JointState) -> bool:
+        """Validate and keep a joint state; True if accepted (False: rejected, counted)."""
         try:
             s = conv.joint_state_from_msg(msg, self.joint_names)
             if self.limits is not None:
@@ -114,9 +126,10 @@ class WorldInputs:
             self.state_count += 1
         except HipbiError as e:
             self.reject(topics.JOINT_STATES, e)
-            return
+            return False
         if self.on_state is not None:
             self.on_state()
+        return True
 
     def goal_callback(self, msg: PointCloud2) -> None:
         try:

@@ -162,8 +162,9 @@ def make_executor(kind: str, context=None):
     raise ValueError(f"executor: {kind!r} is not one of 'events', 'single'")
 
 
-#: Kinds of :class:`InputNode`'s loop: its own bare wait set, or an rclpy executor.
-INPUT_KINDS = ("waitset", "single", "events")
+#: Kinds of :class:`InputNode`: a thread on its own bare wait set or on an rclpy executor,
+#: or no thread (``poll``: the owner takes the messages when it needs them).
+INPUT_KINDS = ("waitset", "single", "events", "poll")
 
 
 class InputNode:
@@ -183,7 +184,9 @@ class InputNode:
     per-wake Python (entity filters, handle contexts, a new wait set, a task per message):
     at a 1 kHz JointState stream from another process, 84-88 against 226-272 us of the
     subscriber's process CPU per message (README "Speed"). ``single`` / ``events``: that
-    rclpy executor (:func:`make_executor`).
+    rclpy executor (:func:`make_executor`). ``poll``: no thread; the owner calls :meth:`poll`
+    when it needs its inputs (the planner, once per cycle: the newest joint state of a depth-1
+    queue, instead of a callback for each of 1000 states a second).
 
     The subscriptions get no QoS event handlers: a best-effort, volatile subscriber with
     default deadline and liveliness (every subscriber of this stack, :mod:`qos`) is
@@ -223,27 +226,79 @@ class InputNode:
         for w in self._parked:
             self.node.remove_waitable(w)
         self.executor = None
-        if kind != "waitset":
+        if kind not in ("waitset", "poll"):
             self.executor = make_executor(kind, owner.context)
             self.executor.add_node(self.node)
         self._subs = []  # in the order subscribed: the order callbacks run in one wake
+        self._newest = set()  # ids of the newest_valid subscriptions (raw takes)
         self.on_error = on_error
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name=self.node.get_name(),
                                         daemon=True)
 
-    def subscribe(self, msg_type, topic: str, callback: Callable, qos_profile):
-        """A subscription to ``topic`` (resolved as the owner would) on the helper node."""
+    def subscribe(self, msg_type, topic: str, callback: Callable, qos_profile,
+                  newest_valid: bool = False):
+        """A subscription to ``topic`` (resolved as the owner would) on the helper node.
+
+        ``newest_valid`` (``poll`` kind only): :meth:`poll` takes every waiting message of
+        this topic as bytes and hands ``callback`` the newest first, then older ones until
+        the callback returns True (accepted): the newest valid message, deserialised and
+        checked once, not the whole queue. The older ones are dropped unread."""
         from rclpy.event_handler import SubscriptionEventCallbacks
 
+        if newest_valid and self.kind != "poll":
+            raise ValueError(f"{topic}: newest_valid needs the 'poll' input, not {self.kind!r}")
         sub = self.node.create_subscription(
             msg_type, self.owner.resolve_topic_name(topic), callback, qos_profile,
-            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
+            raw=newest_valid)
         self._subs.append(sub)
+        if newest_valid:
+            self._newest.add(id(sub))
         return sub
 
     def start(self) -> None:
-        self._thread.start()
+        if self.kind != "poll":
+            self._thread.start()
+
+    def poll(self, limit: int = 1000) -> int:
+        """``poll`` kind: take the messages waiting in each subscription (at most ``limit``
+        each) and run their callbacks in the calling thread, in the order subscribed: in
+        arrival order, or newest first until one is accepted (``newest_valid``). Returns
+        how many messages were taken."""
+        if self.kind != "poll":
+            raise RuntimeError(f"InputNode.poll: this input runs its own thread ({self.kind})")
+        taken_n = 0
+        for sub in list(self._subs):
+            waiting = []
+            for _ in range(limit):
+                try:
+                    with sub.handle:
+                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                except Exception as e:  # noqa: BLE001 - shut down mid-take
+                    if self._failed(e):
+                        return taken_n
+                    break
+                if taken is None:
+                    break
+                waiting.append(taken[0])
+            taken_n += len(waiting)
+            newest = id(sub) in self._newest
+            if newest:
+                from rclpy.serialization import deserialize_message
+
+                waiting.reverse()
+            for msg in waiting:
+                try:
+                    if newest:
+                        if sub.callback(deserialize_message(msg, sub.msg_type)) is True:
+                            break
+                    else:
+                        sub.callback(msg)
+                except Exception as e:  # noqa: BLE001 - a callback bug
+                    if self._failed(e):
+                        return taken_n
+        return taken_n
 
     def _running(self) -> bool:
         return not self._stop.is_set() and self.owner.context.ok()

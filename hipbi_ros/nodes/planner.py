@@ -1,6 +1,8 @@
 """Planner node (slow loop): HiPBI's iCEM over the temperatures at ``planner.rate``.
 
-Each cycle plans from the latest joint state and the world predicted to now
+Each cycle first takes its inputs (the newest joint state, which waits in a depth-1 queue, and
+the world messages since the last cycle; no callback runs between cycles), then plans from
+the latest joint state and the world predicted to now
 (:class:`~hipbi_ros.core.planners.hipbi.HiPBIPlanner`, warm-started from the previous cycle)
 and publishes the temperatures on ``/hipbi/temperatures`` as a ``sensor_msgs/JointState``:
 ``name`` = expert names (the order of ``experts.names``), ``position`` = beta handed to the
@@ -30,7 +32,7 @@ from hipbi_ros.core.safety import Limits, age
 from hipbi_ros.nodes import conversions as conv
 from hipbi_ros.nodes import qos, topics
 from hipbi_ros.nodes.inputs import WorldInputs, workspace_dim
-from hipbi_ros.nodes.lifecycle import spin_node, warm_up_policy
+from hipbi_ros.nodes.lifecycle import InputNode, spin_node, warm_up_policy
 from hipbi_ros.nodes.params import ScenarioParameters, floor_height, safety_config, time_scale
 from hipbi_ros.nodes.timing import DeadlineLoop, Meter, diagnostic_array, log_errors
 
@@ -47,9 +49,13 @@ class Planner(Node):
         self.configure(self.params.scenario)
         warm_up_policy(self, self.policy)
         p = self.params
+        # The inputs are taken when a cycle starts (InputNode "poll"): the newest joint state
+        # waits in its depth-1 queue, so the planner runs no callback for the 99 of 100
+        # states of a 1 kHz stream it would never plan from.
+        self.input = InputNode(self, "poll", log_errors(self, "input callback"))
         self.inputs = WorldInputs(self, self.policy.model.joint_names, self.dim, self.ts,
                                   floor_height(p.values), Limits.of_model(self.policy.model),
-                                  self.safety)
+                                  self.safety, input_node=self.input)
         self.pub = self.create_publisher(
             JointState, topics.TEMPERATURES, qos.PLAN_PUB,
             event_callbacks=qos.event_callbacks(self, topics.TEMPERATURES, True))
@@ -75,6 +81,7 @@ class Planner(Node):
             self.inputs.config = self.safety
 
     def cycle(self) -> None:
+        self.input.poll()
         if not self.inputs.ready():
             return
         if age(self.inputs.local_now(), self.inputs.local["state"]) > \
@@ -121,6 +128,8 @@ class Planner(Node):
     def destroy_node(self):
         if hasattr(self, "loop"):
             self.loop.stop(timeout=5.0)
+        if hasattr(self, "input"):
+            self.input.stop()
         super().destroy_node()
 
 
