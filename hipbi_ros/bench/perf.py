@@ -248,6 +248,13 @@ def _vm_hwm_mb(pid: int) -> Optional[float]:
     return None
 
 
+#: How far [s] the harness's state stream may fall behind its 1 kHz schedule and still
+#: publish the states it owes (at once, one after the other), as a robot's driver would
+#: deliver the states its hardware sampled while the publishing process was descheduled.
+#: Further behind, it restarts the schedule (those states are lost).
+STREAM_CATCH_UP = 0.02
+
+
 def _state_stream(env, rate, names, q_base, qd_const, spacing, tags, ctx_ros, sent, seq, stop):
     """The measurement's joint-state stream (a child process of :func:`ros_measure`): states
     at ``rate`` with the tag ``q_0 = base + spacing * (k % tags)``, the goal and obstacles at
@@ -286,7 +293,7 @@ def _state_stream(env, rate, names, q_base, qd_const, spacing, tags, ctx_ros, se
             delay = deadline - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-            elif delay < -period:
+            elif delay < -STREAM_CATCH_UP:
                 deadline = time.monotonic()
     finally:
         node.destroy_node()
