@@ -30,7 +30,7 @@ from visualization_msgs.msg import MarkerArray
 from hipbi_ros.core.exceptions import HipbiError
 from hipbi_ros.nodes import conversions as conv
 from hipbi_ros.nodes import qos, topics
-from hipbi_ros.nodes.lifecycle import InputNode, spin_node
+from hipbi_ros.nodes.lifecycle import InputNode, pin_process, spin_node
 from hipbi_ros.nodes.conversions import message_class
 from hipbi_ros.nodes.params import ScenarioParameters, time_scale
 from hipbi_ros.nodes.timing import DeadlineLoop, Meter, diagnostic_array, log_errors
@@ -44,6 +44,7 @@ class SimBridge(Node):
     def __init__(self):
         super().__init__("sim_bridge", automatically_declare_parameters_from_overrides=True)
         self.params = ScenarioParameters(self)
+        pin_process(self, "sim.cpus")
         p = self.params
         self.sim = make_sim(p.values)
         self.ts = time_scale(p.values)

@@ -327,3 +327,48 @@ def test_a_poll_input_takes_its_messages_only_when_asked_newest_valid_first():
             if n is not None:
                 n.destroy_node()
         rclpy.try_shutdown()
+
+
+def test_cpus_parameters_are_checked_and_pin_every_thread():
+    import os
+    import threading
+
+    from hipbi_ros.core.exceptions import ConfigError
+    from hipbi_ros.nodes.lifecycle import pin_process
+    from hipbi_ros.nodes.params import START_ONLY, check_node_parameter, parse_cpus
+
+    allowed = sorted(os.sched_getaffinity(0))
+    assert parse_cpus("controller.cpus", "") is None
+    assert parse_cpus("controller.cpus", allowed[0]) == {allowed[0]}  # -p x:=0 is an int
+    assert parse_cpus("planner.cpus", ",".join(map(str, allowed))) == set(allowed)
+    for bad, why in (("a", "comma-separated CPU numbers"), ("999", "not among them"),
+                     (1.5, "as a string")):
+        with pytest.raises(ConfigError, match=f"controller.cpus: .*{why}"):
+            check_node_parameter("controller.cpus", bad)
+    assert {"controller.cpus", "planner.cpus", "sim.cpus"} <= set(START_ONLY)
+
+    class FakeNode:
+        params = {"sim.cpus": str(allowed[-1])}
+        logged = []
+
+        def get_logger(self):
+            return self
+
+        def info(self, text):
+            self.logged.append(text)
+
+    stop = threading.Event()
+    worker = threading.Thread(target=stop.wait)  # a thread that exists before pinning
+    worker.start()
+    before = os.sched_getaffinity(0)
+    try:
+        node = FakeNode()
+        pin_process(node, "sim.cpus")
+        for tid in os.listdir("/proc/self/task"):
+            assert os.sched_getaffinity(int(tid)) == {allowed[-1]}
+        assert node.logged == [f"sim.cpus: pinned to CPUs [{allowed[-1]}]"]
+    finally:
+        stop.set()
+        worker.join()
+        for tid in os.listdir("/proc/self/task"):
+            os.sched_setaffinity(int(tid), before)

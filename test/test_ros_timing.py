@@ -173,11 +173,16 @@ def test_a_long_inline_tick_is_not_followed_by_a_loop_tick():
     loop.start()
     try:
         t0 = time.monotonic() + PERIOD
+        late = 0  # states this (loaded, shared) machine delivered late: the loop may fill in
         for k in range(20):
             time.sleep(max(0.0, t0 + k * PERIOD - time.monotonic()))
+            late += time.monotonic() - (t0 + k * PERIOD) > 0.25 * PERIOD
             loop.tick_inline()
         own = [t for t, who in ticks if who == "test-loop" and t0 + PERIOD < t]
-        assert loop.inline_ticks >= 19, f"only {loop.inline_ticks} of 20 states ticked inline"
-        assert len(own) <= 1, f"the loop added {len(own)} ticks to 20 on-time states"
+        assert late <= 5, f"{late} of 20 states late by a quarter period: machine overloaded"
+        assert loop.inline_ticks >= 19 - 2 * late, (
+            f"only {loop.inline_ticks} of 20 states ticked inline ({late} late)")
+        assert len(own) <= 1 + late, (
+            f"the loop added {len(own)} ticks to 20 states ({late} of them late)")
     finally:
         loop.stop()

@@ -17,10 +17,12 @@ Sections of ``perf.json`` (durations in the unit the key names):
 - ``rollout_us_per_sample_step``: planner time per sample per look-ahead step (and per
   integration step when ``substeps`` > 1).
 - ``ros``: the real controller and planner nodes as processes over DDS (maze scenario; the Panda
-  nodes need ``config/panda_dynamic.yaml``), driven by a minimal bridge in this process that
-  publishes ``/joint_states`` at 1 kHz; state-to-command latency (publish to the arrival of the
-  command that answers it), the controller's achieved rate and period jitter, and each node's
-  peak resident memory (``VmHWM``, i.e. ``ru_maxrss``).
+  nodes need ``config/panda_dynamic.yaml``), driven by a minimal bridge (a process of its own)
+  that publishes ``/joint_states`` at 1 kHz; state-to-command latency (publish to the arrival
+  of the command that answers it), the controller's achieved rate, period jitter and a
+  histogram of its periods, and each node's peak resident memory (``VmHWM``, i.e.
+  ``ru_maxrss``). The controller runs on the first CPU and the planner on the second
+  (``controller.cpus`` / ``planner.cpus``; ``--no-pin``: wherever the OS puts them).
 - ``peers``: geometric fabrics and pytorch_mppi (:mod:`hipbi_ros.bench.peers`) run in the same
   invocation on the same states, and ``ratios`` against them.
 - ``table1_minutes``: the full Table I run (read from ``runs/table1``, or a measured fraction,
@@ -237,6 +239,22 @@ def planner_cycles(policy, cost, cfg, states: list, cycles: int, every: int) -> 
 
 # ------------------------------------------------------------------------------------ ROS
 
+#: Edges of :func:`period_histogram`, in periods of the target rate.
+PERIOD_BINS = (0.0, 0.25, 0.75, 1.25, 1.75, 2.5, 5.0, np.inf)
+
+
+def period_histogram(periods) -> dict:
+    """Counts of tick periods (in periods of the target rate) between :data:`PERIOD_BINS`,
+    and the ticks missing against one per period over the span (sum of ``round(p) - 1``
+    over the periods of at least 1.5)."""
+    periods = np.asarray(periods, dtype=float)
+    counts, _ = np.histogram(periods, bins=PERIOD_BINS)
+    names = [f"{lo:g}-{hi:g}" for lo, hi in zip(PERIOD_BINS[:-1], PERIOD_BINS[1:])]
+    long = periods[periods >= 1.5]
+    return {**{n: int(c) for n, c in zip(names, counts)},
+            "missing_ticks": int(np.sum(np.round(long) - 1))}
+
+
 def _vm_hwm_mb(pid: int) -> Optional[float]:
     try:
         with open(f"/proc/{pid}/status") as f:
@@ -255,10 +273,13 @@ def _vm_hwm_mb(pid: int) -> Optional[float]:
 STREAM_CATCH_UP = 0.02
 
 
-def _state_stream(env, rate, names, q_base, qd_const, spacing, tags, ctx_ros, sent, seq, stop):
+def _state_stream(env, rate, names, q_base, qd_const, spacing, tags, ctx_ros, sent, sent_wall,
+                  seq, stop):
     """The measurement's joint-state stream (a child process of :func:`ros_measure`): states
     at ``rate`` with the tag ``q_0 = base + spacing * (k % tags)``, the goal and obstacles at
-    50 Hz; ``sent[k]`` is state k's publish time (perf_counter_ns), ``seq`` the last k."""
+    50 Hz; ``sent[k]`` is state k's publish time (perf_counter_ns), ``sent_wall[k]`` the same
+    on the system clock (time_ns, the clock of DDS's receive timestamps), ``seq`` the last
+    k."""
     os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
     import rclpy
     from sensor_msgs.msg import JointState, PointCloud2
@@ -282,6 +303,7 @@ def _state_stream(env, rate, names, q_base, qd_const, spacing, tags, ctx_ros, se
             q[0] += spacing * (k % tags)
             msg = conv.joint_state_msg(names, q, qd_const, now)
             sent[k] = time.perf_counter_ns()
+            sent_wall[k] = time.time_ns()
             state_pub.publish(msg)
             seq.value = k
             if k % int(rate / 50) == 0:
@@ -300,9 +322,19 @@ def _state_stream(env, rate, names, q_base, qd_const, spacing, tags, ctx_ros, se
         rclpy.try_shutdown()
 
 
+def default_pinning() -> Optional[dict]:
+    """The deployment the targets describe ("the planner ... with the controller running on
+    the other core"): the controller on the first CPU this process may use, the planner on
+    the second; None with fewer than two."""
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    if len(cpus) < 2:
+        return None
+    return {"controller": str(cpus[0]), "planner": str(cpus[1])}
+
+
 def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "maze",
                 world_ctx=None, rate: float = 1000.0, with_planner: bool = True,
-                controller_args: Sequence[str] = ()) -> dict:
+                controller_args: Sequence[str] = (), cpus: Optional[dict] = None) -> dict:
     """Real controller (+ planner) node processes around a minimal 1 kHz bridge (its own
     process, :func:`_state_stream`) and a monitor node in this process.
 
@@ -317,6 +349,8 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
     Args:
         scenario: ``maze`` (the point mass, 20 circles) or a Panda scenario with a config file.
         world_ctx: the world to publish (model units); planar: the maze world's own.
+        cpus: ``{"controller": "0", "planner": "1"}``: the nodes' ``*.cpus`` parameters
+            (see :func:`default_pinning`); None: the OS places them.
     """
     from hipbi_ros import scenario as scen
     from hipbi_ros.demo import _child_setup, _stop, ros_env
@@ -360,6 +394,9 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
                              *controller_args], 0)}
     if with_planner:
         specs["planner"] = ("hipbi_ros.nodes.planner", ["-p", "planner.rate:=10.0"], 5)
+    for name, spec in (cpus or {}).items():
+        if name in specs:
+            specs[name][1].extend(["-p", f"{name}.cpus:={spec}"])
     os.makedirs(log_dir, exist_ok=True)
     procs, logs = {}, []
     for name, (module, extra, nice) in specs.items():
@@ -374,9 +411,9 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
     commands, references, diags = [], [], {}
     recording = threading.Event()
 
-    def command_callback(data):
+    def command_callback(data, info):
         if recording.is_set():
-            commands.append((time.perf_counter_ns(), data))
+            commands.append((time.perf_counter_ns(), info["received_timestamp"], data))
 
     def reference_callback(data):
         references.append((time.perf_counter_ns(), data))
@@ -385,10 +422,17 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
         for st in msg.status:
             diags[st.name] = {kv.key: kv.value for kv in st.values}
 
-    node.create_subscription(Float64MultiArray, "/hipbi/command", command_callback,
-                             qos.STREAM_SUB, raw=True)
-    node.create_subscription(JointTrajectory, topics.REFERENCE, reference_callback,
-                             qos.STREAM_SUB, raw=True)
+    # The command and reference streams are taken by a thread of their own (InputNode's
+    # wait set, which hands a callback the message info): a command's arrival is its DDS
+    # receive timestamp, taken by the middleware when the sample arrives, so the monitor's
+    # own Python scheduling stays out of the latency (the callback's time is kept beside).
+    from hipbi_ros.nodes.lifecycle import InputNode
+
+    monitor_input = InputNode(node, "waitset")
+    monitor_input.subscribe(Float64MultiArray, "/hipbi/command", command_callback,
+                            qos.STREAM_SUB, raw=True)
+    monitor_input.subscribe(JointTrajectory, topics.REFERENCE, reference_callback,
+                            qos.STREAM_SUB, raw=True)
     node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diagnostics_callback, 10)
     # The state stream comes from a process of its own (as a robot driver would), so that
     # the monitor's callbacks do not delay it; it records each state's publish time on the
@@ -396,12 +440,14 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
     n_sent = int(rate * (duration + 120)) + 10
     mp = multiprocessing.get_context("spawn")
     sent_shared = mp.RawArray("q", n_sent)
+    sent_wall_shared = mp.RawArray("q", n_sent)
     seq_shared = mp.RawValue("q", 0)
     stop = mp.Event()
     pub_proc = mp.Process(target=_state_stream, daemon=True, args=(
-        env, rate, names, q_base, qd_const, spacing, tags, ctx_ros, sent_shared, seq_shared,
-        stop))
+        env, rate, names, q_base, qd_const, spacing, tags, ctx_ros, sent_shared,
+        sent_wall_shared, seq_shared, stop))
     sent = np.frombuffer(sent_shared, dtype=np.int64)
+    sent_wall = np.frombuffer(sent_wall_shared, dtype=np.int64)
 
     # The measuring side dispatches from C++ too, so that its own queueing stays out of the
     # latency it measures (the controller runs with its default executor).
@@ -409,9 +455,11 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
 
     executor = make_executor("events")
     executor.add_node(node)
+    monitor_input.start()
     pub_proc.start()
     out: dict = {"scenario": scenario, "rate_hz_target": rate,
-                 "nodes": sorted(procs), "duration_s": duration}
+                 "nodes": sorted(procs), "duration_s": duration,
+                 "cpus": {n: c for n, c in (cpus or {}).items() if n in procs} or "any"}
     mem = {}
     try:
         t_wait = time.monotonic()
@@ -445,29 +493,35 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
         codes = _stop(procs)
         for log in logs:
             log.close()
+        monitor_input.stop()
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
     out["exit_codes"] = codes
     out["peak_rss_mb"] = mem
     # Latency: the first command carrying each new tag answers the state with that tag.
-    lat, prev_tag, answered = [], None, 0
-    for t_arr, data in commands:
+    lat, lat_cb, prev_tag, answered = [], [], None, 0
+    for t_cb, t_arr, data in commands:
         x = deserialize_message(data, Float64MultiArray).data[0]
         tag = int(np.floor((x - q_base[0]) / spacing + 0.2)) % tags
         if tag == prev_tag:
             continue
         prev_tag = tag
-        last = int(np.searchsorted(sent[: last_seq + 1], t_arr, side="right")) - 1
+        last = int(np.searchsorted(sent_wall[: last_seq + 1], t_arr, side="right")) - 1
         if last < 0:
             continue
         seq = last - ((last - tag) % tags)
         if seq < first_seq:
             continue
-        lat.append((t_arr - sent[seq]) / 1e9)
+        lat.append((t_arr - sent_wall[seq]) / 1e9)
+        lat_cb.append((t_cb - sent[seq]) / 1e9)
         answered += 1
     published = max(1, last_seq - first_seq)
-    out["state_to_command_ms"] = stats(lat, 1e3, 3) if lat else not_measured("no command")
+    out["state_to_command_ms"] = (dict(stats(lat, 1e3, 3),
+                                       arrival="DDS receive timestamp of the command")
+                                  if lat else not_measured("no command"))
+    out["state_to_callback_ms"] = stats(lat_cb, 1e3, 3) if lat_cb else not_measured(
+        "no command")  # arrival = when the monitor's Python callback ran
     out["states_published"] = int(published)
     out["states_answered"] = int(answered)
     # Controller loop: the reference's stamp is the tick time on the controller's clock.
@@ -488,6 +542,8 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
             "arrival_jitter_ms": {
                 "p99": round(float(np.percentile(np.abs(arr - 1e3 / rate), 99)), 4)},
             "ticks": int(stamps.size),
+            # How the periods spread, in periods of the target rate: where the ticks go.
+            "periods_histogram": period_histogram(per * rate / 1e3),
         }
     else:
         out["controller_loop"] = not_measured("fewer than 10 controller ticks received")
@@ -668,6 +724,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--population", type=int, default=128, help="Panda target population")
     p.add_argument("--ros-duration", type=float, default=20.0, help="ROS measurement [s]")
     p.add_argument("--domain-id", type=int, default=93, help="ROS_DOMAIN_ID of the ROS run")
+    p.add_argument("--no-pin", action="store_true",
+                   help="ROS runs: leave the controller and the planner to the OS scheduler "
+                        "(default: controller on the first CPU, planner on the second)")
     p.add_argument("--controller-param", action="append", default=[], metavar="NAME:=VALUE",
                    help="extra parameter of the ROS run's controller nodes (repeatable), "
                         "e.g. controller.executor:=single for an A/B")
@@ -800,7 +859,8 @@ def run(a) -> dict:
             try:
                 ros[name] = ros_measure(
                     a.ros_duration, a.domain_id + i, os.path.join(a.out, "logs"), name, wctx,
-                    controller_args=[x for v in a.controller_param for x in ("-p", v)])
+                    controller_args=[x for v in a.controller_param for x in ("-p", v)],
+                    cpus=None if a.no_pin else default_pinning())
             except Exception as e:  # noqa: BLE001 - report and go on with the rest
                 ros[name] = not_measured(f"{type(e).__name__}: {e}")
         main_run = next((ros[k] for k in ("panda_dynamic", "maze")

@@ -63,6 +63,7 @@ from hipbi_ros.nodes.lifecycle import (
     init_or_exit,
     install_stop_handlers,
     make_executor,
+    pin_process,
     warm_up_policy,
 )
 from hipbi_ros.nodes.params import ScenarioParameters, floor_height, safety_config, time_scale
@@ -79,6 +80,7 @@ class Controller(Node):
     def __init__(self):
         super().__init__("controller", automatically_declare_parameters_from_overrides=True)
         self.params = ScenarioParameters(self, on_change=self.configure)
+        pin_process(self, "controller.cpus")
         self.meter = Meter(2000)
         self.latency = Meter(500)
         self.lock = threading.RLock()

@@ -125,6 +125,25 @@ def create_or_exit(name: str, factory: Callable):
         raise SystemExit(0) from None
 
 
+def pin_process(node, name: str) -> None:
+    """Pin every thread of this process (rclpy's and DDS's included; threads started later
+    inherit it) to the CPUs of the node parameter ``name`` (``*.cpus``; '' leaves it to
+    the OS), and log it."""
+    import os
+
+    from hipbi_ros.nodes.params import parse_cpus
+
+    cpus = parse_cpus(name, node.params[name])
+    if cpus is None:
+        return
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setaffinity(int(tid), cpus)
+        except (ProcessLookupError, PermissionError):  # a thread that just ended
+            pass
+    node.get_logger().info(f"{name}: pinned to CPUs {sorted(cpus)}")
+
+
 def install_stop_handlers(on_stop: Callable[[], None]) -> None:
     """SIGINT and SIGTERM call ``on_stop()`` (for nodes started with
     ``SignalHandlerOptions.NO``, which stop in their own way before shutting rclpy down)."""
@@ -237,8 +256,9 @@ class InputNode:
                                         daemon=True)
 
     def subscribe(self, msg_type, topic: str, callback: Callable, qos_profile,
-                  newest_valid: bool = False):
-        """A subscription to ``topic`` (resolved as the owner would) on the helper node.
+                  newest_valid: bool = False, raw: bool = False):
+        """A subscription to ``topic`` (resolved as the owner would) on the helper node
+        (``raw``: the callback gets the serialised bytes, as rclpy's ``raw=True``).
 
         ``newest_valid`` (``poll`` kind only): :meth:`poll` takes every waiting message of
         this topic as bytes and hands ``callback`` the newest first, then older ones until
@@ -251,7 +271,7 @@ class InputNode:
         sub = self.node.create_subscription(
             msg_type, self.owner.resolve_topic_name(topic), callback, qos_profile,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
-            raw=newest_valid)
+            raw=newest_valid or raw)
         self._subs.append(sub)
         if newest_valid:
             self._newest.add(id(sub))
@@ -266,8 +286,11 @@ class InputNode:
         each) and run their callbacks in the calling thread, in the order subscribed: in
         arrival order, or newest first until one is accepted (``newest_valid``). Returns
         how many messages were taken."""
+        from rclpy.subscription import Subscription
+
         if self.kind != "poll":
             raise RuntimeError(f"InputNode.poll: this input runs its own thread ({self.kind})")
+        with_info = Subscription.CallbackType.WithMessageInfo
         taken_n = 0
         for sub in list(self._subs):
             waiting = []
@@ -281,18 +304,20 @@ class InputNode:
                     break
                 if taken is None:
                     break
-                waiting.append(taken[0])
+                waiting.append(taken)
             taken_n += len(waiting)
             newest = id(sub) in self._newest
             if newest:
                 from rclpy.serialization import deserialize_message
 
                 waiting.reverse()
-            for msg in waiting:
+            for msg, info in waiting:
                 try:
                     if newest:
                         if sub.callback(deserialize_message(msg, sub.msg_type)) is True:
                             break
+                    elif sub._callback_type is with_info:  # callback(msg, info)
+                        sub.callback(msg, info)
                     else:
                         sub.callback(msg)
                 except Exception as e:  # noqa: BLE001 - a callback bug
@@ -329,14 +354,17 @@ class InputNode:
     def _spin_waitset(self) -> None:
         """Wait on the subscriptions, take one message from each ready one and run its
         callback (in the order subscribed), as ``SingleThreadedExecutor.spin_once`` does for
-        subscriptions. The context's and the subscriptions' handles are held while the thread
+        subscriptions (a callback of two arguments gets the message and its info: source
+        and received timestamps). The context's and the subscriptions' handles are held while the thread
         runs, so that neither is destroyed under a wait or a take (:meth:`stop` joins the
         thread before it destroys the node); a subscription added later joins at the next
         wake."""
         from contextlib import ExitStack
 
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.subscription import Subscription
 
+        with_info = Subscription.CallbackType.WithMessageInfo
         timeout_ns = int(self.POLL * 1e9)
         with ExitStack() as held:
             try:
@@ -369,7 +397,10 @@ class InputNode:
                         taken = h.take_message(sub.msg_type, sub.raw)
                         if taken is not None:
                             try:
-                                sub.callback(taken[0])
+                                if sub._callback_type is with_info:  # callback(msg, info)
+                                    sub.callback(*taken)
+                                else:
+                                    sub.callback(taken[0])
                             except Exception as e:  # noqa: BLE001 - a callback bug
                                 if self._failed(e):
                                     return

@@ -54,8 +54,15 @@ NODE_PARAMETERS = {
     "sim.render_file": NodeParameter(
         "", "PNG written with a rendered frame when the episode ends ('' = none; Panda)."),
     "sim.frame_id": NodeParameter("world", "frame of the goal, obstacle and marker topics."),
+    "sim.cpus": NodeParameter(
+        "", "CPUs the sim_bridge process may run on, comma-separated as for taskset (e.g. "
+        "'1'; '' = any); set at start."),
     "controller.rate": NodeParameter(500.0, "controller tick rate [Hz] (Panda FCI: 1000).",
                                      1.0, 5000.0),
+    "controller.cpus": NodeParameter(
+        "", "CPUs the controller process may run on, comma-separated as for taskset (e.g. "
+        "'0' with planner.cpus:='1': the planner never takes the controller's core; '' = "
+        "any); set at start."),
     "controller.tick_on_state": NodeParameter(
         True, "tick at once on every fresh joint state, inside its callback (then on at "
         "controller.rate from it), so a state's command goes out without waiting for the next "
@@ -103,6 +110,9 @@ NODE_PARAMETERS = {
         1.0, "on SIGINT / SIGTERM: longest time spent braking to rest before the final zero "
         "command [s].", 0.0, 10.0),
     "planner.rate": NodeParameter(10.0, "planning cycles per second [Hz].", 0.1, 1000.0),
+    "planner.cpus": NodeParameter(
+        "", "CPUs the planner process may run on, comma-separated as for taskset (e.g. '1'; "
+        "'' = any); set at start."),
     "planner.lookahead": NodeParameter(
         0, "look-ahead steps of the planner; 0 = hipbi.horizon of the scenario file.", 0, 1000),
     "diagnostics.period": NodeParameter(1.0, "/diagnostics publishing period [s].",
@@ -174,6 +184,43 @@ def check_node_parameter(name: str, value) -> None:
             raise ConfigError(f"{name}: expected a value in [{p.low}, {p.high}], got {value!r}")
     if isinstance(p.default, str) and name.endswith("_topic") and not str(value).startswith("/"):
         raise ConfigError(f"{name}: expected an absolute topic name, got {value!r}")
+    if name.endswith(".cpus"):
+        parse_cpus(name, value)
+
+
+#: Node parameters fixed once the node runs (a change is refused: restart instead).
+START_ONLY = ("scenario", "sim.cpus", "controller.cpus", "planner.cpus")
+
+
+def parse_cpus(name: str, value) -> Optional[set]:
+    """A ``*.cpus`` parameter as a set of CPU numbers this process may use (None: '', any).
+
+    Raises:
+        ConfigError: not a comma-separated list of CPUs available to this process.
+    """
+    import os
+
+    if isinstance(value, int) and not isinstance(value, bool):
+        value = str(value)  # -p controller.cpus:=0 arrives as an integer
+    text = value.strip() if isinstance(value, str) else None
+    if text is None:
+        raise ConfigError(f"{name}: expected CPU numbers as a string such as '0' or '0,1', "
+                          f"got {value!r}")
+    if not text:
+        return None
+    allowed = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+    try:
+        cpus = {int(c) for c in text.split(",")}
+    except ValueError:
+        raise ConfigError(f"{name}: expected comma-separated CPU numbers such as '0' or "
+                          f"'0,1', got {value!r}") from None
+    if allowed is None:
+        raise ConfigError(f"{name}: this system cannot pin a process to CPUs; leave it ''")
+    bad = sorted(cpus - set(allowed))
+    if bad:
+        raise ConfigError(f"{name}: expected CPUs out of {allowed} (those this process may "
+                          f"use), got {value!r} ({bad} not among them)")
+    return cpus
 
 
 def validate(params: dict, known: set):
@@ -248,9 +295,9 @@ class ScenarioParameters:
     def set_parameters_callback(self, parameters) -> SetParametersResult:
         candidate = dict(self.values)
         for p in parameters:
-            if p.name == "scenario" and p.value != self.values.get("scenario"):
+            if p.name in START_ONLY and plain(p.value) != self.values.get(p.name):
                 return SetParametersResult(
-                    successful=False, reason="scenario: cannot change at run time; restart")
+                    successful=False, reason=f"{p.name}: cannot change at run time; restart")
             candidate[p.name] = plain(p.value)
         try:
             built = validate(candidate, self.known)

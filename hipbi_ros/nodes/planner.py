@@ -32,7 +32,7 @@ from hipbi_ros.core.safety import Limits, age
 from hipbi_ros.nodes import conversions as conv
 from hipbi_ros.nodes import qos, topics
 from hipbi_ros.nodes.inputs import WorldInputs, workspace_dim
-from hipbi_ros.nodes.lifecycle import InputNode, spin_node, warm_up_policy
+from hipbi_ros.nodes.lifecycle import InputNode, pin_process, spin_node, warm_up_policy
 from hipbi_ros.nodes.params import ScenarioParameters, floor_height, safety_config, time_scale
 from hipbi_ros.nodes.timing import DeadlineLoop, Meter, diagnostic_array, log_errors
 
@@ -43,6 +43,7 @@ class Planner(Node):
     def __init__(self):
         super().__init__("planner", automatically_declare_parameters_from_overrides=True)
         self.params = ScenarioParameters(self, on_change=self.configure)
+        pin_process(self, "planner.cpus")
         self.meter = Meter(200)
         self.last_cost = float("nan")
         self.skipped_stale = 0
