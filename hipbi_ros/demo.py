@@ -57,7 +57,9 @@ def ros_env(domain_id: Optional[int] = None) -> dict:
     env.setdefault("ROS_DOMAIN_ID", str(60 + os.getpid() % 30))
     env["PYTHONPATH"] = os.pathsep.join(p for p in (ROOT, env.get("PYTHONPATH", "")) if p)
     env["PYTHONUNBUFFERED"] = "1"
-    return env
+    from hipbi_ros.nodes.lifecycle import dds_defaults
+
+    return dds_defaults(env)
 
 
 def _child_setup(n: int):
@@ -160,7 +162,8 @@ def run(scenario: str = "box", seed: int = 0, out: str = "runs/demo",
     if os.path.exists(bag_dir):
         raise FileExistsError(f"out: {bag_dir} exists; choose a new --out")
     env = ros_env(domain_id)
-    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID",
+                                          "RMW_FASTRTPS_PUBLICATION_MODE")})
     params_file = params_file or scen.config_path(scenario)
     args = ["--params-file", params_file, "-p", f"scenario:={scenario}", "-p", f"seed:={seed}"]
     for o in overrides or []:

@@ -372,3 +372,15 @@ def test_cpus_parameters_are_checked_and_pin_every_thread():
         worker.join()
         for tid in os.listdir("/proc/self/task"):
             os.sched_setaffinity(int(tid), before)
+
+
+def test_dds_defaults_set_synchronous_publication_unless_the_user_chose():
+    import os
+
+    from hipbi_ros.demo import ros_env
+    from hipbi_ros.nodes.lifecycle import PUBLICATION_MODE, dds_defaults
+
+    key, mode = PUBLICATION_MODE
+    assert dds_defaults({}) == {key: mode}
+    assert dds_defaults({key: "ASYNCHRONOUS"}) == {key: "ASYNCHRONOUS"}  # the user's wins
+    assert ros_env(7)[key] == os.environ.get(key, mode)

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import gc
 import json
 import multiprocessing
 import os
@@ -280,7 +281,8 @@ def _state_stream(env, rate, names, q_base, qd_const, spacing, tags, ctx_ros, se
     50 Hz; ``sent[k]`` is state k's publish time (perf_counter_ns), ``sent_wall[k]`` the same
     on the system clock (time_ns, the clock of DDS's receive timestamps), ``seq`` the last
     k."""
-    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID",
+                                          "RMW_FASTRTPS_PUBLICATION_MODE")})
     import rclpy
     from sensor_msgs.msg import JointState, PointCloud2
 
@@ -356,7 +358,7 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
     from hipbi_ros.demo import _child_setup, _stop, ros_env
 
     env = ros_env(domain_id)
-    for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID"):
+    for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "RMW_FASTRTPS_PUBLICATION_MODE"):
         os.environ[k] = env[k]
     import rclpy
     from rclpy.node import Node
@@ -428,11 +430,17 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
     # own Python scheduling stays out of the latency (the callback's time is kept beside).
     from hipbi_ros.nodes.lifecycle import InputNode
 
+    # Their queues hold 10 s of the stream, so that a pause of this (large) process loses
+    # no sample: the DDS receive thread keeps taking and stamping them meanwhile.
+    from rclpy.qos import QoSProfile
+
+    deep = QoSProfile(depth=10000, reliability=qos.STREAM_SUB.reliability,
+                      durability=qos.STREAM_SUB.durability, history=qos.STREAM_SUB.history)
     monitor_input = InputNode(node, "waitset")
-    monitor_input.subscribe(Float64MultiArray, "/hipbi/command", command_callback,
-                            qos.STREAM_SUB, raw=True)
-    monitor_input.subscribe(JointTrajectory, topics.REFERENCE, reference_callback,
-                            qos.STREAM_SUB, raw=True)
+    monitor_input.subscribe(Float64MultiArray, "/hipbi/command", command_callback, deep,
+                            raw=True)
+    monitor_input.subscribe(JointTrajectory, topics.REFERENCE, reference_callback, deep,
+                            raw=True)
     node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diagnostics_callback, 10)
     # The state stream comes from a process of its own (as a robot driver would), so that
     # the monitor's callbacks do not delay it; it records each state's publish time on the
@@ -477,6 +485,10 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
             executor.spin_once(timeout_sec=0.05)
         references.clear()
         first_seq = seq_shared.value
+        # No garbage collection pause while recording (this process holds the tick
+        # section's states, and the message lists grow).
+        gc.freeze()
+        gc.disable()
         recording.set()
         t0 = time.monotonic()
         while time.monotonic() - t0 < duration:
@@ -486,6 +498,8 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
         for name, p in procs.items():
             mem[name] = _vm_hwm_mb(p.pid)
     finally:
+        gc.enable()
+        gc.unfreeze()
         stop.set()
         pub_proc.join(5.0)
         if pub_proc.is_alive():

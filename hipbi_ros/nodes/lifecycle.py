@@ -76,17 +76,38 @@ def check_params_file(path: str) -> None:
                           f"{list(tree)[:5] if isinstance(tree, dict) else type(tree).__name__}")
 
 
+#: Fast DDS's publication mode for every node of this stack, unless the environment sets
+#: one: SYNCHRONOUS sends each sample inside ``publish()``. Fast DDS's default
+#: (ASYNCHRONOUS: a sender thread per participant) held a 1 kHz controller's commands back
+#: for up to ~330 ms, then dropped the oldest from the writer's queue, in about half the
+#: 20 s hipbi-perf runs; none in 8 runs with SYNCHRONOUS (README "Speed").
+PUBLICATION_MODE = ("RMW_FASTRTPS_PUBLICATION_MODE", "SYNCHRONOUS")
+
+
+def dds_defaults(env=None) -> dict:
+    """Set this stack's DDS defaults (:data:`PUBLICATION_MODE`) in ``env`` (default
+    ``os.environ``, before rclpy starts) where the user set nothing; returns ``env``."""
+    import os
+
+    env = os.environ if env is None else env
+    env.setdefault(*PUBLICATION_MODE)
+    return env
+
+
 def init_or_exit(name: str, args=None, **kwargs) -> None:
     """``rclpy.init`` or the one-line refusal (bad ``--ros-args``, unreadable params file).
 
     The params files are checked first (a clear reason); rcl's own error output during
     ``rclpy.init`` is held back so a refusal is exactly one line (shown if init succeeds).
+    The stack's DDS defaults (:func:`dds_defaults`) are set first.
     """
     import os
     import sys
     import tempfile
 
     from rclpy._rclpy_pybind11 import RCLError
+
+    dds_defaults()
 
     try:
         for path in params_files(sys.argv if args is None else args):
