@@ -336,7 +336,8 @@ def default_pinning() -> Optional[dict]:
 
 def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "maze",
                 world_ctx=None, rate: float = 1000.0, with_planner: bool = True,
-                controller_args: Sequence[str] = (), cpus: Optional[dict] = None) -> dict:
+                controller_args: Sequence[str] = (), cpus: Optional[dict] = None,
+                settle: float = 5.0) -> dict:
     """Real controller (+ planner) node processes around a minimal 1 kHz bridge (its own
     process, :func:`_state_stream`) and a monitor node in this process.
 
@@ -353,6 +354,7 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
         world_ctx: the world to publish (model units); planar: the maze world's own.
         cpus: ``{"controller": "0", "planner": "1"}``: the nodes' ``*.cpus`` parameters
             (see :func:`default_pinning`); None: the OS places them.
+        settle: seconds from the first command to the start of the recording.
     """
     from hipbi_ros import scenario as scen
     from hipbi_ros.demo import _child_setup, _stop, ros_env
@@ -466,7 +468,7 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
     monitor_input.start()
     pub_proc.start()
     out: dict = {"scenario": scenario, "rate_hz_target": rate,
-                 "nodes": sorted(procs), "duration_s": duration,
+                 "nodes": sorted(procs), "duration_s": duration, "settle_s": settle,
                  "cpus": {n: c for n, c in (cpus or {}).items() if n in procs} or "any"}
     mem = {}
     try:
@@ -481,7 +483,10 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
                                f"in {log_dir})")
         out["discovery_s"] = round(time.monotonic() - t_wait, 2)
         t_settle = time.monotonic()
-        while time.monotonic() - t_settle < 2.0:  # let the planner's first cycles land
+        # Let the planner's first cycles land, and DDS's start-up pass: in 5 of 34 runs with
+        # a 2 s settle, delivery to the monitor held for 333 ms once, 2.8-3.1 s after the
+        # controller started (README "Speed"); never with 5 s (6 runs).
+        while time.monotonic() - t_settle < settle:
             executor.spin_once(timeout_sec=0.05)
         references.clear()
         first_seq = seq_shared.value
@@ -738,6 +743,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--population", type=int, default=128, help="Panda target population")
     p.add_argument("--ros-duration", type=float, default=20.0, help="ROS measurement [s]")
     p.add_argument("--domain-id", type=int, default=93, help="ROS_DOMAIN_ID of the ROS run")
+    p.add_argument("--settle", type=float, default=5.0,
+                   help="ROS runs: seconds from the first command to the recording's start")
     p.add_argument("--no-pin", action="store_true",
                    help="ROS runs: leave the controller and the planner to the OS scheduler "
                         "(default: controller on the first CPU, planner on the second)")
@@ -768,6 +775,7 @@ def run(a) -> dict:
                          f"expected {SECTIONS}")
     if a.quick:
         a.ticks, a.cycles, a.ros_duration = min(a.ticks, 60), min(a.cycles, 2), 3.0
+        a.settle = min(a.settle, 2.0)
     os.makedirs(a.out, exist_ok=True)
     tmp = tempfile.mkdtemp(prefix="perf-", dir=a.out)
     res: dict = {"command": " ".join(["hipbi-perf", *sys.argv[1:]]), "machine": machine_info(),
@@ -874,7 +882,7 @@ def run(a) -> dict:
                 ros[name] = ros_measure(
                     a.ros_duration, a.domain_id + i, os.path.join(a.out, "logs"), name, wctx,
                     controller_args=[x for v in a.controller_param for x in ("-p", v)],
-                    cpus=None if a.no_pin else default_pinning())
+                    cpus=None if a.no_pin else default_pinning(), settle=a.settle)
             except Exception as e:  # noqa: BLE001 - report and go on with the rest
                 ros[name] = not_measured(f"{type(e).__name__}: {e}")
         main_run = next((ros[k] for k in ("panda_dynamic", "maze")
