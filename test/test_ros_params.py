@@ -5,6 +5,8 @@ names the parameter; an accepted change is applied. Conversions: what the nodes 
 wire reads back identically, and malformed input is rejected with a named error.
 """
 
+import contextlib
+
 import numpy as np
 import pytest
 import rclpy
@@ -190,6 +192,24 @@ def test_the_controllers_inputs_come_through_its_input_thread_with_its_remapping
         rclpy.try_shutdown()
 
 
+@contextlib.contextmanager
+def owner_and_talker(name: str):
+    """rclpy up with an owner node and a talker node; the InputNodes appended to the yielded
+    list are stopped, both nodes destroyed and rclpy shut down on the way out."""
+    rclpy.init(args=[])
+    nodes, inputs = [], []
+    try:
+        nodes.append(rclpy.create_node(f"test_owner_{name}"))
+        nodes.append(rclpy.create_node(f"test_talker_{name}"))
+        yield nodes[0], nodes[1], inputs
+    finally:
+        for inp in inputs:
+            inp.stop()
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown()
+
+
 @pytest.mark.parametrize("kind", ["waitset", "single"])
 def test_an_input_callback_that_raises_is_reported_and_the_input_thread_goes_on(kind):
     import time
@@ -198,10 +218,7 @@ def test_an_input_callback_that_raises_is_reported_and_the_input_thread_goes_on(
 
     from hipbi_ros.nodes.lifecycle import InputNode
 
-    rclpy.init(args=[])
-    owner = pub_node = inp = None
-    try:
-        owner = rclpy.create_node("test_owner")
+    with owner_and_talker("errors") as (owner, talker, inputs):
         errors, seen = [], []
 
         def callback(msg):
@@ -210,24 +227,17 @@ def test_an_input_callback_that_raises_is_reported_and_the_input_thread_goes_on(
                 raise RuntimeError("callback bug")
 
         inp = InputNode(owner, kind, errors.append)
+        inputs.append(inp)
         inp.subscribe(String, "chatter", callback, 10)
         inp.start()
-        pub_node = rclpy.create_node("test_talker")
-        pub = pub_node.create_publisher(String, "/chatter", 10)
+        pub = talker.create_publisher(String, "/chatter", 10)
         t_end = time.monotonic() + 10.0
         while "good" not in seen and time.monotonic() < t_end:
             pub.publish(String(data="bad" if not errors else "good"))
             time.sleep(0.02)
         assert errors and isinstance(errors[0], RuntimeError), errors
         assert "good" in seen  # still taking messages after the error
-    finally:
-        if inp is not None:
-            inp.stop()
-            inp.stop()  # idempotent
-        for n in (pub_node, owner):
-            if n is not None:
-                n.destroy_node()
-        rclpy.try_shutdown()
+        inp.stop()  # idempotent: stopped again on the way out
 
 
 def test_the_waitset_input_thread_takes_every_subscription_also_one_added_after_start():
@@ -239,17 +249,14 @@ def test_the_waitset_input_thread_takes_every_subscription_also_one_added_after_
 
     with pytest.raises(ValueError, match="'bogus' is not one of"):
         InputNode(None, "bogus")
-    rclpy.init(args=[])
-    owner = pub_node = inp = None
-    try:
-        owner = rclpy.create_node("test_owner_ws")
+    with owner_and_talker("ws") as (owner, talker, inputs):
         seen = []
         inp = InputNode(owner, "waitset", lambda e: seen.append(("error", e)))
+        inputs.append(inp)
         inp.subscribe(String, "a", lambda m: seen.append(("a", m.data)), 10)
         inp.start()
         inp.subscribe(String, "b", lambda m: seen.append(("b", m.data)), 10)  # after start
-        pub_node = rclpy.create_node("test_talker_ws")
-        pubs = {t: pub_node.create_publisher(String, f"/{t}", 10) for t in "ab"}
+        pubs = {t: talker.create_publisher(String, f"/{t}", 10) for t in "ab"}
         t_end = time.monotonic() + 10.0
         while {k for k, _ in seen} != {"a", "b"} and time.monotonic() < t_end:
             for t, pub in pubs.items():
@@ -261,13 +268,6 @@ def test_the_waitset_input_thread_takes_every_subscription_also_one_added_after_
         inp.stop()
         assert time.monotonic() - t0 < 0.5  # the wait ends within POLL
         assert not inp._thread.is_alive()
-    finally:
-        if inp is not None:
-            inp.stop()
-        for n in (pub_node, owner):
-            if n is not None:
-                n.destroy_node()
-        rclpy.try_shutdown()
 
 
 def test_a_poll_input_takes_its_messages_only_when_asked_newest_valid_first():
@@ -278,10 +278,7 @@ def test_a_poll_input_takes_its_messages_only_when_asked_newest_valid_first():
     from hipbi_ros.nodes import qos
     from hipbi_ros.nodes.lifecycle import InputNode
 
-    rclpy.init(args=[])
-    owner = pub_node = inp = None
-    try:
-        owner = rclpy.create_node("test_owner_poll")
+    with owner_and_talker("poll") as (owner, talker, inputs):
         seen, tried, errors = [], [], []
 
         def newest(msg):  # accepts only even numbers, like a state check
@@ -289,12 +286,12 @@ def test_a_poll_input_takes_its_messages_only_when_asked_newest_valid_first():
             return int(msg.data) % 2 == 0
 
         inp = InputNode(owner, "poll", errors.append)
+        inputs.append(inp)
         inp.subscribe(String, "s", newest, qos.STREAM_SUB, newest_valid=True)
         inp.subscribe(String, "w", lambda m: seen.append(m.data), qos.STREAM_SUB)
         inp.start()  # no thread: nothing is taken until poll()
         assert not inp._thread.is_alive()
-        pub_node = rclpy.create_node("test_talker_poll")
-        pubs = {t: pub_node.create_publisher(String, f"/{t}", qos.STREAM_PUB) for t in "sw"}
+        pubs = {t: talker.create_publisher(String, f"/{t}", qos.STREAM_PUB) for t in "sw"}
         t_end = time.monotonic() + 10.0
         while (min(p.get_subscription_count() for p in pubs.values()) == 0
                and time.monotonic() < t_end):
@@ -313,20 +310,11 @@ def test_a_poll_input_takes_its_messages_only_when_asked_newest_valid_first():
         assert seen == [str(i) for i in range(20)]  # the others in arrival order
         assert inp.poll() == 0 and not errors
         other = InputNode(owner, "waitset")
-        try:
-            with pytest.raises(RuntimeError, match="runs its own thread"):
-                other.poll()
-            with pytest.raises(ValueError, match="newest_valid needs the 'poll' input"):
-                other.subscribe(String, "x", print, 10, newest_valid=True)
-        finally:
-            other.stop()
-    finally:
-        if inp is not None:
-            inp.stop()
-        for n in (pub_node, owner):
-            if n is not None:
-                n.destroy_node()
-        rclpy.try_shutdown()
+        inputs.append(other)
+        with pytest.raises(RuntimeError, match="runs its own thread"):
+            other.poll()
+        with pytest.raises(ValueError, match="newest_valid needs the 'poll' input"):
+            other.subscribe(String, "x", print, 10, newest_valid=True)
 
 
 def test_cpus_parameters_are_checked_and_pin_every_thread():
