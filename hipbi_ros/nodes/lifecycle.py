@@ -79,8 +79,9 @@ def check_params_file(path: str) -> None:
 #: Fast DDS's publication mode for every node of this stack, unless the environment sets
 #: one: SYNCHRONOUS sends each sample inside ``publish()``. Fast DDS's default
 #: (ASYNCHRONOUS: a sender thread per participant) held a 1 kHz controller's commands back
-#: for up to ~330 ms, then dropped the oldest from the writer's queue, in about half the
-#: 20 s hipbi-perf runs; none in 8 runs with SYNCHRONOUS (README "Speed").
+#: and dropped the oldest from the writer's queue, in about half of the 20 s hipbi-perf
+#: runs; with SYNCHRONOUS only a one-time hold of 333 ms about 3 s after start remains (5 of
+#: 34 runs, README "Speed").
 PUBLICATION_MODE = ("RMW_FASTRTPS_PUBLICATION_MODE", "SYNCHRONOUS")
 
 
@@ -225,8 +226,8 @@ class InputNode:
     at a 1 kHz JointState stream from another process, 84-88 against 226-272 us of the
     subscriber's process CPU per message (README "Speed"). ``single`` / ``events``: that
     rclpy executor (:func:`make_executor`). ``poll``: no thread; the owner calls :meth:`poll`
-    when it needs its inputs (the planner, once per cycle: the newest joint state of a depth-1
-    queue, instead of a callback for each of 1000 states a second).
+    when it needs its inputs (the planner, once per cycle: the newest valid joint state of
+    its queue, instead of a callback for each of 1000 states a second).
 
     The subscriptions get no QoS event handlers: a best-effort, volatile subscriber with
     default deadline and liveliness (every subscriber of this stack, :mod:`qos`) is
