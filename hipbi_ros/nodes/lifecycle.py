@@ -161,7 +161,7 @@ def pin_process(node, name: str) -> None:
     for tid in os.listdir("/proc/self/task"):
         try:
             os.sched_setaffinity(int(tid), cpus)
-        except (ProcessLookupError, PermissionError):  # a thread that just ended
+        except ProcessLookupError:  # a thread that just ended
             pass
     node.get_logger().info(f"{name}: pinned to CPUs {sorted(cpus)}")
 
@@ -201,6 +201,18 @@ def make_executor(kind: str, context=None):
 
         return SingleThreadedExecutor(context=context)
     raise ValueError(f"executor: {kind!r} is not one of 'events', 'single'")
+
+
+def _deliver(sub, taken) -> None:
+    """Run ``sub``'s callback on a taken ``(message, info)``, as rclpy's executor does: a
+    callback of two arguments also gets the message info (source and received timestamps).
+    """
+    from rclpy.subscription import Subscription
+
+    if sub._callback_type is Subscription.CallbackType.WithMessageInfo:
+        sub.callback(*taken)
+    else:
+        sub.callback(taken[0])
 
 
 #: Kinds of :class:`InputNode`: a thread on its own bare wait set or on an rclpy executor,
@@ -308,11 +320,8 @@ class InputNode:
         each) and run their callbacks in the calling thread, in the order subscribed: in
         arrival order, or newest first until one is accepted (``newest_valid``). Returns
         how many messages were taken."""
-        from rclpy.subscription import Subscription
-
         if self.kind != "poll":
             raise RuntimeError(f"InputNode.poll: this input runs its own thread ({self.kind})")
-        with_info = Subscription.CallbackType.WithMessageInfo
         taken_n = 0
         for sub in list(self._subs):
             waiting = []
@@ -333,15 +342,13 @@ class InputNode:
                 from rclpy.serialization import deserialize_message
 
                 waiting.reverse()
-            for msg, info in waiting:
+            for taken in waiting:
                 try:
                     if newest:
-                        if sub.callback(deserialize_message(msg, sub.msg_type)) is True:
+                        if sub.callback(deserialize_message(taken[0], sub.msg_type)) is True:
                             break
-                    elif sub._callback_type is with_info:  # callback(msg, info)
-                        sub.callback(msg, info)
                     else:
-                        sub.callback(msg)
+                        _deliver(sub, taken)
                 except Exception as e:  # noqa: BLE001 - a callback bug
                     if self._failed(e):
                         return taken_n
@@ -376,17 +383,14 @@ class InputNode:
     def _spin_waitset(self) -> None:
         """Wait on the subscriptions, take one message from each ready one and run its
         callback (in the order subscribed), as ``SingleThreadedExecutor.spin_once`` does for
-        subscriptions (a callback of two arguments gets the message and its info: source
-        and received timestamps). The context's and the subscriptions' handles are held while the thread
-        runs, so that neither is destroyed under a wait or a take (:meth:`stop` joins the
-        thread before it destroys the node); a subscription added later joins at the next
-        wake."""
+        subscriptions (:func:`_deliver`). The context's and the subscriptions' handles are
+        held while the thread runs, so that neither is destroyed under a wait or a take
+        (:meth:`stop` joins the thread before it destroys the node); a subscription added
+        later joins at the next wake."""
         from contextlib import ExitStack
 
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-        from rclpy.subscription import Subscription
 
-        with_info = Subscription.CallbackType.WithMessageInfo
         timeout_ns = int(self.POLL * 1e9)
         with ExitStack() as held:
             try:
@@ -419,10 +423,7 @@ class InputNode:
                         taken = h.take_message(sub.msg_type, sub.raw)
                         if taken is not None:
                             try:
-                                if sub._callback_type is with_info:  # callback(msg, info)
-                                    sub.callback(*taken)
-                                else:
-                                    sub.callback(taken[0])
+                                _deliver(sub, taken)
                             except Exception as e:  # noqa: BLE001 - a callback bug
                                 if self._failed(e):
                                     return

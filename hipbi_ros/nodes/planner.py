@@ -1,7 +1,7 @@
 """Planner node (slow loop): HiPBI's iCEM over the temperatures at ``planner.rate``.
 
-Each cycle first takes its inputs (the newest joint state, which waits in a depth-1 queue, and
-the world messages since the last cycle; no callback runs between cycles), then plans from
+Each cycle first takes its inputs (the newest joint state of its queue that passes the checks,
+and the world messages since the last cycle; no callback runs between cycles), then plans from
 the latest joint state and the world predicted to now
 (:class:`~hipbi_ros.core.planners.hipbi.HiPBIPlanner`, warm-started from the previous cycle)
 and publishes the temperatures on ``/hipbi/temperatures`` as a ``sensor_msgs/JointState``:
@@ -50,9 +50,9 @@ class Planner(Node):
         self.configure(self.params.scenario)
         warm_up_policy(self, self.policy)
         p = self.params
-        # The inputs are taken when a cycle starts (InputNode "poll"): the newest joint state
-        # waits in its depth-1 queue, so the planner runs no callback for the 99 of 100
-        # states of a 1 kHz stream it would never plan from.
+        # The inputs are taken when a cycle starts (InputNode "poll"): the newest valid joint
+        # state of the queue, so the planner checks one state per cycle, not each of the 100
+        # a 1 kHz stream brings between its cycles.
         self.input = InputNode(self, "poll", log_errors(self, "input callback"))
         self.inputs = WorldInputs(self, self.policy.model.joint_names, self.dim, self.ts,
                                   floor_height(p.values), Limits.of_model(self.policy.model),
