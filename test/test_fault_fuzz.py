@@ -16,6 +16,7 @@ import time
 import numpy as np
 import pytest
 import rclpy
+from rclpy.serialization import serialize_message
 from hypothesis import HealthCheck, given, settings
 
 import faults as F
@@ -78,6 +79,10 @@ def test_every_generated_malformed_message_is_rejected_and_counted(controller, t
         if topic != "/hipbi/reference":
             assert counts[topic] == n0 + 1, (mode, msg)
             assert after is before, "a rejected message must not replace the accepted one"
+        if topic == "/joint_states":  # the subscription's path: the serialized message
+            assert controller.inputs.joint_state_raw_callback(serialize_message(msg)) is False
+            assert counts[topic] == n0 + 2, (mode, msg)
+            assert controller.inputs.state is before
 
     check()
     if topic != "/hipbi/reference":

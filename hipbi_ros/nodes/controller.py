@@ -49,7 +49,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from hipbi_ros.core.exceptions import HipbiError
@@ -68,6 +68,7 @@ from hipbi_ros.nodes.lifecycle import (
 )
 from hipbi_ros.nodes.params import ScenarioParameters, floor_height, safety_config, time_scale
 from hipbi_ros.nodes.timing import DeadlineLoop, Meter, age_ms, diagnostic_array, log_errors
+from hipbi_ros.nodes.wire import CommandWire, ReferenceWire, WireError, command_msg
 
 LEVEL = {Mode.NORMAL: DiagnosticStatus.OK, Mode.DEGRADED: DiagnosticStatus.WARN,
          Mode.WAITING: DiagnosticStatus.WARN, Mode.STOPPING: DiagnosticStatus.WARN,
@@ -134,6 +135,7 @@ class Controller(Node):
             self.mode = self.params["controller.command_mode"]
             self.dt = 1.0 / self.params["controller.rate"]
             self.safety = safety_config(self.params.values)
+            self.wire = self._wire()
             jerk = float(self.params["controller.jerk_limit"]) or None
             self.limits = Limits.of_model(self.model, jerk)
             old = self.supervisor
@@ -235,17 +237,31 @@ class Controller(Node):
             if sup.at_rest(qd_n[0]) or time.monotonic() - self.stop_requested > timeout:
                 self.finish_stop()
 
+    def _wire(self):
+        """The serialized command and reference templates (:mod:`~hipbi_ros.nodes.wire`) for
+        the model's joints and this period, or None: message objects then."""
+        names = self.model.joint_names
+        try:
+            return CommandWire(names), ReferenceWire(names, self.dt)
+        except WireError as e:
+            self.get_logger().warning(f"publishing message objects (slower): {e}")
+            return None
+
     def publish(self, q, qd, a, stamp: int) -> None:
         """Command, then reference (model units -> per second), of one tick: the command
-        is what the robot waits for."""
+        is what the robot waits for. Both go out as serialized templates (about 50 us less
+        per tick than message objects; the same messages)."""
         ts = self.ts
-        cmd = Float64MultiArray()
-        cmd.layout.dim = [MultiArrayDimension(
-            label=",".join(self.model.joint_names), size=self.model.dof, stride=self.model.dof)]
-        cmd.data = conv.float64_array(qd * ts if self.mode == "velocity" else q)
-        self.command_pub.publish(cmd)
-        self.reference_pub.publish(conv.reference_msg(
-            self.model.joint_names, q, qd * ts, a * ts * ts, stamp, self.dt))
+        value = qd * ts if self.mode == "velocity" else q
+        if self.wire is not None:
+            cmd_wire, ref_wire = self.wire
+            self.command_pub.publish(cmd_wire.serialize(value))
+            self.reference_pub.publish(ref_wire.serialize(q, qd * ts, a * ts * ts, stamp))
+            return
+        names = self.model.joint_names
+        self.command_pub.publish(command_msg(names, value))
+        self.reference_pub.publish(conv.reference_msg(names, q, qd * ts, a * ts * ts, stamp,
+                                                      self.dt))
 
     def finish_stop(self) -> None:
         """The last command: zero velocity (velocity mode) or the reached position."""
@@ -263,9 +279,7 @@ class Controller(Node):
             self.ref = (self.ref[0], np.zeros((1, n)))
             self.publish(q, np.zeros(n), np.zeros(n), self.get_clock().now().nanoseconds)
         elif self.mode == "velocity":
-            cmd = Float64MultiArray()
-            cmd.data = [0.0] * n
-            self.command_pub.publish(cmd)
+            self.command_pub.publish(command_msg(self.model.joint_names, np.zeros(n)))
         self.get_logger().info("stopped: final command published (zero velocity)")
 
     # ------------------------------------------------------------------ reporting

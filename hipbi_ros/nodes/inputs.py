@@ -26,6 +26,7 @@ from hipbi_ros.core.safety import receiver_stamp
 from hipbi_ros.core.types import Context
 from hipbi_ros.nodes import conversions as conv
 from hipbi_ros.nodes import qos, topics
+from hipbi_ros.nodes.wire import JointStateReader
 
 
 class WorldInputs:
@@ -79,12 +80,19 @@ class WorldInputs:
             def sub(msg_type, topic, callback, profile):
                 return node.create_subscription(msg_type, topic, callback, profile,
                                                 event_callbacks=qos.event_callbacks(node, topic))
+        # Joint states are read from their serialized bytes (wire.JointStateReader: the
+        # stamp and the arrays straight from the buffer, the names parsed once).
+        self._reader = JointStateReader(joint_names)
         if input_node is not None and input_node.kind == "poll":
             # Taken when the owner asks (the planner's cycle): the newest valid state of the
             # queue (deep enough for a cycle of a 1 kHz stream), not each of them.
             state_sub = input_node.subscribe(JointState, topics.JOINT_STATES,
-                                             self.joint_state_callback, qos.STREAM_SUB,
-                                             newest_valid=True)
+                                             self.joint_state_raw_callback, qos.STREAM_SUB,
+                                             newest_valid=True, raw=True)
+        elif input_node is not None:
+            state_sub = input_node.subscribe(JointState, topics.JOINT_STATES,
+                                             self.joint_state_raw_callback, qos.STATE_SUB,
+                                             raw=True)
         else:
             state_sub = sub(JointState, topics.JOINT_STATES, self.joint_state_callback,
                             qos.STATE_SUB)
@@ -116,8 +124,15 @@ class WorldInputs:
 
     def joint_state_callback(self, msg: JointState) -> bool:
         """Validate and keep a joint state; True if accepted (False: rejected, counted)."""
+        return self._accept_state(lambda: conv.joint_state_from_msg(msg, self.joint_names))
+
+    def joint_state_raw_callback(self, blob: bytes) -> bool:
+        """:meth:`joint_state_callback` for a serialized JointState (the subscriptions')."""
+        return self._accept_state(lambda: self._reader.read(blob))
+
+    def _accept_state(self, read: Callable[[], conv.JointSample]) -> bool:
         try:
-            s = conv.joint_state_from_msg(msg, self.joint_names)
+            s = read()
             if self.limits is not None:
                 check_measured_state(topics.JOINT_STATES, s.q, s.qd / self.time_scale,
                                      self.limits)

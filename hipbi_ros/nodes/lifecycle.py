@@ -284,6 +284,7 @@ class InputNode:
             self.executor.add_node(self.node)
         self._subs = []  # in the order subscribed: the order callbacks run in one wake
         self._newest = set()  # ids of the newest_valid subscriptions (raw takes)
+        self._newest_raw = set()  # those of them whose callback takes the bytes
         self.on_error = on_error
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name=self.node.get_name(),
@@ -296,8 +297,9 @@ class InputNode:
 
         ``newest_valid`` (``poll`` kind only): :meth:`poll` takes every waiting message of
         this topic as bytes and hands ``callback`` the newest first, then older ones until
-        the callback returns True (accepted): the newest valid message, deserialised and
-        checked once, not the whole queue. The older ones are dropped unread."""
+        the callback returns True (accepted): the newest valid message, deserialised (or,
+        with ``raw``, as bytes) and checked once, not the whole queue. The older ones are
+        dropped unread."""
         from rclpy.event_handler import SubscriptionEventCallbacks
 
         if newest_valid and self.kind != "poll":
@@ -309,6 +311,8 @@ class InputNode:
         self._subs.append(sub)
         if newest_valid:
             self._newest.add(id(sub))
+            if raw:
+                self._newest_raw.add(id(sub))
         return sub
 
     def start(self) -> None:
@@ -342,10 +346,13 @@ class InputNode:
                 from rclpy.serialization import deserialize_message
 
                 waiting.reverse()
+                as_bytes = id(sub) in self._newest_raw
             for taken in waiting:
                 try:
                     if newest:
-                        if sub.callback(deserialize_message(taken[0], sub.msg_type)) is True:
+                        data = taken[0] if as_bytes else deserialize_message(taken[0],
+                                                                             sub.msg_type)
+                        if sub.callback(data) is True:
                             break
                     else:
                         _deliver(sub, taken)
