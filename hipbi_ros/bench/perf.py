@@ -267,6 +267,16 @@ def _vm_hwm_mb(pid: int) -> Optional[float]:
     return None
 
 
+def _cpu_seconds(pid: int) -> Optional[float]:
+    """User + system CPU time [s] of process ``pid`` so far (all its threads)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 #: How far [s] the harness's state stream may fall behind its 1 kHz schedule and still
 #: publish the states it owes (at once, one after the other), as a robot's driver would
 #: deliver the states its hardware sampled while the publishing process was descheduled.
@@ -494,14 +504,20 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
         # section's states, and the message lists grow).
         gc.freeze()
         gc.disable()
+        cpu0 = {name: _cpu_seconds(p.pid) for name, p in procs.items()}
         recording.set()
         t0 = time.monotonic()
         while time.monotonic() - t0 < duration:
             executor.spin_once(timeout_sec=0.05)
         recording.clear()
         last_seq = seq_shared.value
+        t_rec = time.monotonic() - t0
+        cpu = {}
         for name, p in procs.items():
             mem[name] = _vm_hwm_mb(p.pid)
+            c1 = _cpu_seconds(p.pid)
+            if c1 is not None and cpu0.get(name) is not None:
+                cpu[name] = c1 - cpu0[name]
     finally:
         gc.enable()
         gc.unfreeze()
@@ -543,6 +559,11 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
         "no command")  # arrival = when the monitor's Python callback ran
     out["states_published"] = int(published)
     out["states_answered"] = int(answered)
+    # Each node's CPU while recording (all its threads; /proc, in clock ticks of 10 ms), as
+    # a share of one CPU and, for the controller, per joint state published.
+    out["cpu_share"] = {n: round(c / t_rec, 3) for n, c in cpu.items()}
+    if "controller" in cpu:
+        out["controller_cpu_ms_per_state"] = round(1e3 * cpu["controller"] / published, 4)
     # Controller loop: the reference's stamp is the tick time on the controller's clock.
     stamps = np.array([conv.stamp_ns(deserialize_message(d, JointTrajectory).header.stamp)
                        for _, d in references], dtype=np.int64)
