@@ -439,3 +439,32 @@ def test_damping_with_v_max_brakes_harder_and_stiffens_above_the_limit():
     assert np.all(g.precision[2] > g.precision[1])
     assert np.all(g.precision[1] > d.weight)
     assert np.all(np.isfinite(g.precision))
+
+
+def test_context_predict_moves_what_moves_and_keeps_the_rest():
+    """Context.predict (built directly, without dataclasses.replace) against the fields
+    replace would give, on a 3-D context with every field set."""
+    import dataclasses
+
+    from hipbi_ros.core.types import Boxes, Context, Spheres
+
+    rng = np.random.default_rng(4)
+    sph = Spheres(rng.normal(size=(3, 3)), rng.uniform(0.1, 0.2, 3), rng.normal(size=(3, 3)))
+    bx = Boxes(rng.normal(size=(2, 3)), rng.uniform(0.1, 0.2, (2, 3)), rng.normal(size=(2, 3)))
+    ctx = Context(rng.normal(size=3), rng.normal(size=3), sph, bx, floor_height=0.1, time=2.0,
+                  extras={"k": 1})
+    got = ctx.predict(0.25)
+    want = dataclasses.replace(
+        ctx, goal=ctx.goal + 0.25 * ctx.goal_velocity,
+        spheres=dataclasses.replace(sph, centers=sph.centers + 0.25 * sph.velocities),
+        boxes=dataclasses.replace(bx, centers=bx.centers + 0.25 * bx.velocities), time=2.25)
+    for f in dataclasses.fields(Context):
+        a, b = getattr(got, f.name), getattr(want, f.name)
+        if isinstance(a, (Spheres, Boxes)):
+            for g in dataclasses.fields(a):
+                np.testing.assert_array_equal(getattr(a, g.name), getattr(b, g.name))
+        elif isinstance(a, np.ndarray):
+            np.testing.assert_array_equal(a, b)
+        else:
+            assert a == b, f.name
+    assert got.extras is ctx.extras and type(got.spheres) is Spheres

@@ -21,7 +21,7 @@ import numpy as np
 
 from hipbi_ros.core import fast as fast_pkg
 from hipbi_ros.core.blending import blend, blend_unchecked, check_beta, stack_pullbacks
-from hipbi_ros.core.exceptions import ConfigError, check_finite
+from hipbi_ros.core.exceptions import ConfigError
 from hipbi_ros.core.experts.base import params_epoch
 from hipbi_ros.core.models.base import RobotModel
 from hipbi_ros.core.models.panda import PandaModel
@@ -187,9 +187,7 @@ class BlendedPolicy:
             ctx: world context.
             beta: (E,) or (K, E) temperatures.
         """
-        q, qd = self.model.check_state(q, qd)
-        check_finite("q", q)
-        check_finite("qd", qd)
+        q, qd = self.model.check_finite_state(q, qd)
         path = self.fast_path()
         if path is not None:
             beta_k = check_beta(beta, self.num_experts, q.shape[0])

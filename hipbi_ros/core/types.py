@@ -7,7 +7,7 @@ controller), ``n`` joint-space dimension, ``P`` robot points (end effector, coll
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import NamedTuple, Optional
 
 import numpy as np
@@ -100,7 +100,9 @@ class Spheres:
 
     def predict(self, dt: float) -> "Spheres":
         """Constant-velocity prediction ``dt`` ahead."""
-        return replace(self, centers=self.centers + dt * self.velocities)
+        # Built directly: dataclasses.replace re-reads the fields on every call (the
+        # controller predicts its world at every tick).
+        return type(self)(self.centers + dt * self.velocities, self.radii, self.velocities)
 
 
 @dataclass(frozen=True)
@@ -123,7 +125,8 @@ class Boxes:
 
     def predict(self, dt: float) -> "Boxes":
         """Constant-velocity prediction ``dt`` ahead."""
-        return replace(self, centers=self.centers + dt * self.velocities)
+        return type(self)(self.centers + dt * self.velocities, self.half_extents,
+                          self.velocities)
 
 
 @dataclass(frozen=True)
@@ -159,10 +162,6 @@ class Context:
 
     def predict(self, dt: float) -> "Context":
         """The world ``dt`` ahead under the constant-velocity model of every moving thing."""
-        return replace(
-            self,
-            goal=self.goal + dt * self.goal_velocity,
-            spheres=self.spheres.predict(dt),
-            boxes=self.boxes.predict(dt),
-            time=self.time + dt,
-        )
+        return type(self)(self.goal + dt * self.goal_velocity, self.goal_velocity,
+                          self.spheres.predict(dt), self.boxes.predict(dt), self.floor_height,
+                          self.time + dt, self.extras)

@@ -12,7 +12,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from hipbi_ros.core.exceptions import ShapeError
+from hipbi_ros.core.exceptions import ShapeError, check_finite
 from hipbi_ros.core.types import Kinematics
 
 
@@ -46,6 +46,13 @@ class RobotModel(ABC):
             raise ShapeError(
                 f"state: expected q and qd of shape (K, {self.dof}), got {q.shape} and {qd.shape}"
             )
+        return q, qd
+
+    def check_finite_state(self, q, qd):
+        """:meth:`check_state`, and NonFiniteError for a NaN or inf entry."""
+        q, qd = self.check_state(q, qd)
+        check_finite("q", q)
+        check_finite("qd", qd)
         return q, qd
 
     def clip_acceleration(self, a: np.ndarray) -> np.ndarray:

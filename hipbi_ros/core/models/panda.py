@@ -355,6 +355,10 @@ UrdfChain`)."""
         check_finite("qd", qd)
         return q, qd
 
+    def check_finite_state(self, q, qd):
+        """:meth:`check_state` (which checks finiteness here too)."""
+        return self.check_state(q, qd)
+
     def _frames_flat(self, q: np.ndarray) -> np.ndarray:
         """Joint frames as one (K, 3, 32) array of blocks ``[R_0 o_0 | R_1 o_1 | ...]``.
 
