@@ -313,8 +313,52 @@ def test_a_poll_input_takes_its_messages_only_when_asked_newest_valid_first():
         inputs.append(other)
         with pytest.raises(RuntimeError, match="runs its own thread"):
             other.poll()
-        with pytest.raises(ValueError, match="newest_valid needs the 'poll' input"):
-            other.subscribe(String, "x", print, 10, newest_valid=True)
+        single = InputNode(owner, "single")
+        inputs.append(single)
+        with pytest.raises(ValueError, match="newest_valid needs the 'poll' or 'waitset'"):
+            single.subscribe(String, "x", print, 10, newest_valid=True)
+
+
+def test_the_waitset_input_takes_what_waits_newest_valid_first():
+    """The controller's joint states: a burst that arrives while the callback is busy is
+    read newest first, up to the first message the callback accepts (raw: as bytes)."""
+    import time
+
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import String
+
+    from hipbi_ros.nodes import qos
+    from hipbi_ros.nodes.lifecycle import InputNode
+
+    with owner_and_talker("wsn") as (owner, talker, inputs):
+        tried, errors = [], []
+
+        def newest(blob):  # accepts only even numbers, like a state check
+            data = deserialize_message(blob, String).data
+            tried.append(data)
+            if data == "0":
+                time.sleep(0.5)  # busy: the burst waits in the queue meanwhile
+            return int(data) % 2 == 0
+
+        inp = InputNode(owner, "waitset", errors.append)
+        inputs.append(inp)
+        inp.subscribe(String, "s", newest, qos.STREAM_SUB, newest_valid=True, raw=True)
+        inp.start()
+        pub = talker.create_publisher(String, "/s", qos.STREAM_PUB)
+        t_end = time.monotonic() + 10.0
+        while pub.get_subscription_count() == 0 and time.monotonic() < t_end:
+            time.sleep(0.01)
+        time.sleep(0.2)
+        pub.publish(String(data="0"))
+        while not tried and time.monotonic() < t_end:
+            time.sleep(0.005)
+        for i in range(1, 20):  # while "0" is in the callback: 19 odd, 18 even
+            pub.publish(String(data=str(i)))
+        while len(tried) < 3 and time.monotonic() < t_end:
+            time.sleep(0.01)
+        time.sleep(0.3)
+        assert tried == ["0", "19", "18"], tried
+        assert not errors
 
 
 def test_cpus_parameters_are_checked_and_pin_every_thread():

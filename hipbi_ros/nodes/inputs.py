@@ -89,6 +89,12 @@ class WorldInputs:
             state_sub = input_node.subscribe(JointState, topics.JOINT_STATES,
                                              self.joint_state_raw_callback, qos.STREAM_SUB,
                                              newest_valid=True, raw=True)
+        elif input_node is not None and input_node.kind == "waitset":
+            # Each wake takes what waits, newest first until a state passes the checks (the
+            # controller): the newest state, unless bad messages came after it.
+            state_sub = input_node.subscribe(JointState, topics.JOINT_STATES,
+                                             self.joint_state_raw_callback, qos.STREAM_SUB,
+                                             newest_valid=True, raw=True)
         elif input_node is not None:
             state_sub = input_node.subscribe(JointState, topics.JOINT_STATES,
                                              self.joint_state_raw_callback, qos.STATE_SUB,

@@ -258,6 +258,8 @@ class InputNode:
 
     #: Longest wait [s] before the thread looks at its stop flag and the context again.
     POLL = 0.05
+    #: Most messages a newest_valid subscription takes per wake of the wait-set thread.
+    NEWEST_LIMIT = 100
 
     def __init__(self, owner, kind: str = "waitset", on_error: Callable = None):
         import threading
@@ -295,15 +297,18 @@ class InputNode:
         """A subscription to ``topic`` (resolved as the owner would) on the helper node
         (``raw``: the callback gets the serialised bytes, as rclpy's ``raw=True``).
 
-        ``newest_valid`` (``poll`` kind only): :meth:`poll` takes every waiting message of
-        this topic as bytes and hands ``callback`` the newest first, then older ones until
-        the callback returns True (accepted): the newest valid message, deserialised (or,
-        with ``raw``, as bytes) and checked once, not the whole queue. The older ones are
-        dropped unread."""
+        ``newest_valid`` (``poll`` and ``waitset`` kinds): each :meth:`poll`, or each wake
+        of the wait-set thread, takes every waiting message of this topic as bytes and
+        hands ``callback`` the newest first, then older ones until the callback returns
+        True (accepted): the newest valid message, deserialised (or, with ``raw``, as
+        bytes) and checked once, not the whole queue. The older ones are dropped unread.
+        So a flood of bad messages cannot hide a good one that came just before them (with
+        a depth-1 queue the last message alone would be read)."""
         from rclpy.event_handler import SubscriptionEventCallbacks
 
-        if newest_valid and self.kind != "poll":
-            raise ValueError(f"{topic}: newest_valid needs the 'poll' input, not {self.kind!r}")
+        if newest_valid and self.kind not in ("poll", "waitset"):
+            raise ValueError(f"{topic}: newest_valid needs the 'poll' or 'waitset' input, not "
+                             f"{self.kind!r}")
         sub = self.node.create_subscription(
             msg_type, self.owner.resolve_topic_name(topic), callback, qos_profile,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
@@ -328,38 +333,45 @@ class InputNode:
             raise RuntimeError(f"InputNode.poll: this input runs its own thread ({self.kind})")
         taken_n = 0
         for sub in list(self._subs):
-            waiting = []
-            for _ in range(limit):
-                try:
-                    with sub.handle:
-                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
-                except Exception as e:  # noqa: BLE001 - shut down mid-take
-                    if self._failed(e):
-                        return taken_n
-                    break
-                if taken is None:
-                    break
-                waiting.append(taken)
-            taken_n += len(waiting)
-            newest = id(sub) in self._newest
-            if newest:
-                from rclpy.serialization import deserialize_message
-
-                waiting.reverse()
-                as_bytes = id(sub) in self._newest_raw
-            for taken in waiting:
-                try:
-                    if newest:
-                        data = taken[0] if as_bytes else deserialize_message(taken[0],
-                                                                             sub.msg_type)
-                        if sub.callback(data) is True:
-                            break
-                    else:
-                        _deliver(sub, taken)
-                except Exception as e:  # noqa: BLE001 - a callback bug
-                    if self._failed(e):
-                        return taken_n
+            n, failed = self._take_all(sub, sub.handle, limit, id(sub) in self._newest)
+            taken_n += n
+            if failed:
+                return taken_n
         return taken_n
+
+    def _take_all(self, sub, handle, limit: int, newest: bool, first=None) -> tuple:
+        """Take up to ``limit`` waiting messages of ``sub`` (``first``: one taken already)
+        and run its callback on them: in arrival order, or newest first until one is
+        accepted (``newest``). Returns (messages taken, True if the input must end)."""
+        waiting = [] if first is None else [first]
+        for _ in range(limit - len(waiting)):
+            try:
+                with handle:
+                    taken = handle.take_message(sub.msg_type, sub.raw)
+            except Exception as e:  # noqa: BLE001 - shut down mid-take
+                if self._failed(e):
+                    return len(waiting), True
+                break
+            if taken is None:
+                break
+            waiting.append(taken)
+        if newest:
+            from rclpy.serialization import deserialize_message
+
+            waiting.reverse()
+            as_bytes = id(sub) in self._newest_raw
+        for taken in waiting:
+            try:
+                if newest:
+                    data = taken[0] if as_bytes else deserialize_message(taken[0], sub.msg_type)
+                    if sub.callback(data) is True:
+                        break
+                else:
+                    _deliver(sub, taken)
+            except Exception as e:  # noqa: BLE001 - a callback bug
+                if self._failed(e):
+                    return len(waiting), True
+        return len(waiting), False
 
     def _running(self) -> bool:
         return not self._stop.is_set() and self.owner.context.ok()
@@ -426,6 +438,10 @@ class InputNode:
                         continue
                     for sub, h in zip(subs, handles):
                         if h.pointer not in ready:
+                            continue
+                        if id(sub) in self._newest:  # all waiting, newest valid first
+                            if self._take_all(sub, h, self.NEWEST_LIMIT, True)[1]:
+                                return
                             continue
                         taken = h.take_message(sub.msg_type, sub.raw)
                         if taken is not None:

@@ -25,9 +25,12 @@ def _profile(depth: int, reliable: bool, latched: bool = False) -> QoSProfile:
 # Fast streams (joint states, commands at the controller rate): no stall may drop a sample.
 STREAM_PUB = _profile(100, reliable=True)
 STREAM_SUB = _profile(100, reliable=False)
-# The controller's and planner's joint-state input: only the newest state matters (as
-# ros2_control's realtime buffer). A deeper queue would hand a busy controller states that
-# are already old, one after the other, and its latency would grow with the queue.
+# The joint-state input of a controller on the 'single' or 'events' input: only the newest
+# state matters (as ros2_control's realtime buffer). A deeper queue read in order would hand
+# a busy controller states that are already old, one after the other, and its latency would
+# grow with the queue. The 'waitset' input (the default) and the planner read STREAM_SUB's
+# deep queue newest valid first instead (InputNode newest_valid): the newest state, unless
+# bad messages came after it.
 STATE_SUB = _profile(1, reliable=False)
 # World snapshots (goal, obstacles): only the newest matters.
 WORLD_PUB = _profile(10, reliable=True)
