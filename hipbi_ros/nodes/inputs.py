@@ -83,15 +83,11 @@ class WorldInputs:
         # Joint states are read from their serialized bytes (wire.JointStateReader: the
         # stamp and the arrays straight from the buffer, the names parsed once).
         self._reader = JointStateReader(joint_names)
-        if input_node is not None and input_node.kind == "poll":
-            # Taken when the owner asks (the planner's cycle): the newest valid state of the
-            # queue (deep enough for a cycle of a 1 kHz stream), not each of them.
-            state_sub = input_node.subscribe(JointState, topics.JOINT_STATES,
-                                             self.joint_state_raw_callback, qos.STREAM_SUB,
-                                             newest_valid=True, raw=True)
-        elif input_node is not None and input_node.kind == "waitset":
-            # Each wake takes what waits, newest first until a state passes the checks (the
-            # controller): the newest state, unless bad messages came after it.
+        if input_node is not None and input_node.kind in ("poll", "waitset"):
+            # What waits is taken newest first until a state passes the checks: the planner
+            # when its cycle asks (the queue is deep enough for a cycle of a 1 kHz stream),
+            # the controller at each wake of its input thread (the newest state, unless bad
+            # messages came after it).
             state_sub = input_node.subscribe(JointState, topics.JOINT_STATES,
                                              self.joint_state_raw_callback, qos.STREAM_SUB,
                                              newest_valid=True, raw=True)

@@ -339,12 +339,12 @@ class InputNode:
                 return taken_n
         return taken_n
 
-    def _take_all(self, sub, handle, limit: int, newest: bool, first=None) -> tuple:
-        """Take up to ``limit`` waiting messages of ``sub`` (``first``: one taken already)
-        and run its callback on them: in arrival order, or newest first until one is
-        accepted (``newest``). Returns (messages taken, True if the input must end)."""
-        waiting = [] if first is None else [first]
-        for _ in range(limit - len(waiting)):
+    def _take_all(self, sub, handle, limit: int, newest: bool) -> tuple:
+        """Take up to ``limit`` waiting messages of ``sub`` and run its callback on them: in
+        arrival order, or newest first until one is accepted (``newest``). Returns
+        (messages taken, True if the input must end)."""
+        waiting = []
+        for _ in range(limit):
             try:
                 with handle:
                     taken = handle.take_message(sub.msg_type, sub.raw)
