@@ -416,3 +416,23 @@ def test_dds_defaults_set_synchronous_publication_unless_the_user_chose():
     assert dds_defaults({}) == {key: mode}
     assert dds_defaults({key: "ASYNCHRONOUS"}) == {key: "ASYNCHRONOUS"}  # the user's wins
     assert ros_env(7)[key] == os.environ.get(key, mode)
+
+
+def test_takes_info_follows_rclpys_rule_for_callbacks():
+    """InputNode hands a two-argument callback the message info, by rclpy's rule (its own
+    check, not rclpy's private Subscription._callback_type)."""
+    from hipbi_ros.nodes.lifecycle import takes_info
+
+    class C:
+        def one(self, msg):
+            pass
+
+        def two(self, msg, info):
+            pass
+
+    assert not takes_info(lambda m: None)
+    assert takes_info(lambda m, i: None)
+    assert not takes_info(lambda m, i=None: None)  # callable with one: the message only
+    assert not takes_info(lambda *a: None)
+    assert not takes_info(C().one) and takes_info(C().two)
+    assert not takes_info(print)  # a builtin

@@ -203,13 +203,30 @@ def make_executor(kind: str, context=None):
     raise ValueError(f"executor: {kind!r} is not one of 'events', 'single'")
 
 
-def _deliver(sub, taken) -> None:
-    """Run ``sub``'s callback on a taken ``(message, info)``, as rclpy's executor does: a
-    callback of two arguments also gets the message info (source and received timestamps).
-    """
-    from rclpy.subscription import Subscription
+def takes_info(callback) -> bool:
+    """Whether a subscription callback takes ``(message, info)`` rather than the message
+    alone: rclpy's own rule (a callback that accepts one argument gets the message only)."""
+    import inspect
 
-    if sub._callback_type is Subscription.CallbackType.WithMessageInfo:
+    try:
+        inspect.signature(callback).bind(object())
+        return False
+    except TypeError:
+        pass
+    except ValueError:  # no signature to read (a builtin): as rclpy, message only
+        return False
+    try:
+        inspect.signature(callback).bind(object(), object())
+        return True
+    except TypeError:
+        return False
+
+
+def _deliver(sub, taken, with_info: bool) -> None:
+    """Run ``sub``'s callback on a taken ``(message, info)``, as rclpy's executor does: a
+    callback of two arguments (``with_info``, :func:`takes_info`) also gets the message
+    info (source and received timestamps)."""
+    if with_info:
         sub.callback(*taken)
     else:
         sub.callback(taken[0])
@@ -287,6 +304,7 @@ class InputNode:
         self._subs = []  # in the order subscribed: the order callbacks run in one wake
         self._newest = set()  # ids of the newest_valid subscriptions (raw takes)
         self._newest_raw = set()  # those of them whose callback takes the bytes
+        self._with_info = set()  # ids of the subscriptions whose callback takes the info
         self.on_error = on_error
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name=self.node.get_name(),
@@ -314,6 +332,8 @@ class InputNode:
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
             raw=newest_valid or raw)
         self._subs.append(sub)
+        if takes_info(callback):
+            self._with_info.add(id(sub))
         if newest_valid:
             self._newest.add(id(sub))
             if raw:
@@ -367,7 +387,7 @@ class InputNode:
                     if sub.callback(data) is True:
                         break
                 else:
-                    _deliver(sub, taken)
+                    _deliver(sub, taken, id(sub) in self._with_info)
             except Exception as e:  # noqa: BLE001 - a callback bug
                 if self._failed(e):
                     return len(waiting), True
@@ -446,7 +466,7 @@ class InputNode:
                         taken = h.take_message(sub.msg_type, sub.raw)
                         if taken is not None:
                             try:
-                                _deliver(sub, taken)
+                                _deliver(sub, taken, id(sub) in self._with_info)
                             except Exception as e:  # noqa: BLE001 - a callback bug
                                 if self._failed(e):
                                     return
