@@ -1,4 +1,6 @@
-"""The controller's two per-tick messages as serialized templates, rewritten in place.
+"""Wire formats of the fast topics: the controller's two per-tick messages as serialized
+templates rewritten in place, and joint states read from their bytes
+(:class:`JointStateReader`).
 
 Building a ``Float64MultiArray`` and a ``JointTrajectory`` as Python objects and letting rclpy
 convert them costs about 20 and 55 us per tick (hipbi_ros's own measurement, one process);
@@ -106,7 +108,7 @@ class Template:
         self._stamp[0][0] = sec
         self._stamp[1][0] = nsec
 
-    def bytes(self) -> bytes:
+    def payload(self) -> bytes:
         """The message as it stands (a copy: the publisher may keep it)."""
         return bytes(self._buf)
 
@@ -124,7 +126,7 @@ class CommandWire:
 
     def serialize(self, values) -> bytes:
         self._data[:] = values
-        return self._t.bytes()
+        return self._t.payload()
 
 
 class ReferenceWire:
@@ -145,7 +147,7 @@ class ReferenceWire:
         self._qd[:] = qd
         self._a[:] = a
         self._t.set_stamp(stamp)
-        return self._t.bytes()
+        return self._t.payload()
 
 
 def command_msg(names: Sequence[str], values) -> Float64MultiArray:
