@@ -74,14 +74,19 @@ def joint_state_msg(names: Sequence[str], q, qd, stamp: int, frame: str = "") ->
     return msg
 
 
+def check_joint_lengths(names: int, positions: int, velocities: int) -> None:
+    """ShapeError unless a JointState has a position and a velocity per name."""
+    if positions != names or velocities != names:
+        raise ShapeError(
+            f"joint_states: expected position and velocity of len(name)={names}, got "
+            f"{positions} and {velocities}"
+        )
+
+
 def joint_state_from_msg(msg: JointState, joint_names: Sequence[str]) -> JointSample:
     """Pick the model's joints (by name, any order, extra joints ignored) from a JointState."""
     name = list(msg.name)
-    if len(msg.position) != len(name) or len(msg.velocity) != len(name):
-        raise ShapeError(
-            f"joint_states: expected position and velocity of len(name)={len(name)}, got "
-            f"{len(msg.position)} and {len(msg.velocity)}"
-        )
+    check_joint_lengths(len(name), len(msg.position), len(msg.velocity))
     if len(set(name)) != len(name):
         raise UnknownNameError(f"joint_states.name: expected unique joint names, got {name}")
     index = {n: i for i, n in enumerate(name)}

@@ -28,7 +28,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from hipbi_ros.core.exceptions import HipbiError, ShapeError, check_finite
+from hipbi_ros.core.exceptions import HipbiError, check_finite
 from hipbi_ros.nodes import conversions as conv
 
 #: Sentinel stamp (sec, nanosec): an unlikely 8-byte pattern.
@@ -248,10 +248,7 @@ class JointStateReader:
             self._idx = np.array([index[j] for j in self.joint_names], dtype=np.intp)
             self._names_key = key
             return sample
-        if pos.shape[0] != count or vel.shape[0] != count:
-            raise ShapeError(
-                f"joint_states: expected position and velocity of len(name)={count}, got "
-                f"{pos.shape[0]} and {vel.shape[0]}")
+        conv.check_joint_lengths(count, pos.shape[0], vel.shape[0])
         q = check_finite("joint_states.position", pos[self._idx])
         qd = check_finite("joint_states.velocity", vel[self._idx])
         return conv.JointSample(q, qd, int(sec) * 1_000_000_000 + int(nsec))
