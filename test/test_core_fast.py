@@ -329,6 +329,72 @@ def test_body_bounds_skip_only_rows_that_would_not_count(model, experts, spread)
     assert far.any() and not far.all()
 
 
+def test_self_collision_pairs_in_any_order_equal_the_reference(model):
+    """The kernel tests the body bounds once per run of pairs on the same two bodies
+    (``body_pair_runs``): the runs are maximal and cover every pair once, whatever the
+    order, and a shuffled pair list (runs of one) still equals the reference."""
+    from hipbi_ros.core.fast.experts import body_pair_runs
+    from hipbi_ros.core.fast.panda import model_constants
+
+    pj = model_constants(model).point_joint
+    pairs = model.self_collision_pairs()
+    shuffled = pairs[np.random.default_rng(3).permutation(pairs.shape[0])]
+    for pr in (pairs, shuffled, pairs[:1], pairs[:0]):
+        flat = pr.astype(np.int64).reshape(-1)
+        starts = body_pair_runs(flat, pj)
+        assert starts[0] == 0 and starts[-1] == pr.shape[0]
+        bodies = np.stack([pj[pr[:, 0]], pj[pr[:, 1]]], axis=1)
+        for g in range(starts.size - 1):
+            run = bodies[starts[g]:starts[g + 1]]
+            assert starts[g + 1] > starts[g] and (run == run[0]).all()
+            if g > 0:  # maximal: a run starts where the bodies change
+                assert (bodies[starts[g]] != bodies[starts[g] - 1]).any()
+    assert body_pair_runs(pairs.astype(np.int64).reshape(-1), pj).size < pairs.shape[0] // 4
+    exps = panda_experts(model, {"self_collision": {"pairs": shuffled}})
+    q, qd = _states(model, 32, 23)
+    ctx = _context(model, q, np.random.default_rng(6))
+    pf, pr = _policies(model, exps)
+    a, _, kin, pb = pf.fast_path().step(q, qd, ctx, np.full((32, 8), 1.0 / 8), 1e-6)
+    ref = pr.pullbacks_at(kin, ctx)
+    e = pr.names.index("self_collision")
+    assert np.abs(ref.A[:, e]).sum() > 0  # rows counted
+    np.testing.assert_allclose(pb.A[:, e], ref.A[:, e], **TOL)
+    np.testing.assert_allclose(pb.b[:, e], ref.b[:, e], **TOL)
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # the reference's inf arithmetic
+@pytest.mark.parametrize("sigma_v", [0.5, 0.0])
+def test_joint_limit_rows_beyond_reach_are_skipped_only_where_they_add_zeros(model, sigma_v):
+    """A joint-limit row at ``r_w`` or farther is skipped when it adds exact zeros; an
+    infinite rate there gives the reference's NaN (0 * inf), and so do parameters under
+    which the far rows are not zeros (``sigma_v = 0``: a NaN gate at rest)."""
+    exps = panda_experts(model, {"joint_limits": {"sigma_v": sigma_v}})
+    e = [x.name for x in exps].index("joint_limits")
+    q = np.tile(0.5 * (Q_MIN + Q_MAX), (4, 1))  # every joint far from its limits
+    qd = np.zeros((4, 7))
+    qd[1, 2] = np.inf
+    qd[2, 5] = -np.inf
+    q[3, 4] = Q_MIN[4] + 0.01  # one row near its limit
+    qd[3, 4] = -0.5
+    pf, pr = _policies(model, exps)
+    kin = model.kinematics(q, np.where(np.isfinite(qd), qd, 0.0))
+    kin = kin._replace(qd=qd)  # the rates the joint-limit rows read
+    a, b = pf.pullbacks_at(kin, Context(np.zeros(3))), pr.pullbacks_at(kin, Context(np.zeros(3)))
+    for x, y in ((a.A[:, e], b.A[:, e]), (a.b[:, e], b.b[:, e])):
+        # NaN in the same states (the reference's dense products spread it over more
+        # entries of a state; either way the solve holds that state).
+        axes = tuple(range(1, x.ndim))
+        np.testing.assert_array_equal(np.isnan(x).any(axis=axes), np.isnan(y).any(axis=axes))
+        ok = ~np.isnan(y).any(axis=axes)
+        np.testing.assert_allclose(x[ok], y[ok], **TOL)
+    if sigma_v:
+        assert not a.A[0, e].any() and not a.b[0, e].any()  # far rows: exact zeros
+        assert np.isnan(a.b[1, e, 2]) and np.isnan(a.b[2, e, 5])  # 0 * inf, as numpy
+        assert not np.isnan(a.b[[0, 3], e]).any() and a.A[3, e, 4, 4] > 0
+    else:
+        assert np.isnan(a.A[0, e]).any()  # the NaN gate reaches every row, as numpy
+
+
 def test_a_non_3d_context_is_left_to_the_reference(model, experts):
     pf, pr = _policies(model, experts)
     q, qd = _states(model, 2, 0)

@@ -360,28 +360,47 @@ def floor_pullback(fp, points, pts, pv, jac, acc, radii, height, A, b, ws):
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
+def body_pair_runs(pairs, point_joint):
+    """Starts of the runs of consecutive pairs (``pairs`` (2Q,) flat) on the same two bodies,
+    then Q: (runs + 1,) int."""
+    Q = pairs.shape[0] // 2
+    starts = np.empty(Q + 1, dtype=np.int64)
+    nr = 0
+    for qq in range(Q):
+        ja = point_joint[pairs[2 * qq]]
+        jb = point_joint[pairs[2 * qq + 1]]
+        if (qq == 0 or ja != point_joint[pairs[2 * qq - 2]]
+                or jb != point_joint[pairs[2 * qq - 1]]):
+            starts[nr] = qq
+            nr += 1
+    starts[nr] = Q
+    return starts[:nr + 1]
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
 def self_collision_pullback(fp, pairs, pts, pv, jac, acc, radii, point_joint, anchor, reach,
                             far2, A, b, ws):
     """:class:`SelfCollisionAvoidance` over the pairs within reach, ``pairs`` (2Q,) flat.
 
     ``far2`` (bodies, bodies) scratch: 1.0 where two bodies' bounds are out of reach of each
-    other (their pairs are skipped: each would fail the test below), -1.0 not yet known.
+    other (their pairs are skipped: each would fail the test below), -1.0 not yet known. The
+    test is made once per run of pairs on the same two bodies (:func:`body_pair_runs`; the
+    pairs keep their order, so the rows add up in the same order).
     """
     r_w = fp[1]
     K = jac.shape[0]
-    Q = pairs.shape[0] // 2
     js = ws[0:NQ]
     ljs = ws[NQ:2 * NQ]
     NB = anchor.shape[0]
+    starts = body_pair_runs(pairs, point_joint)
     for k in range(K):
         for i in range(NB):
             for j in range(NB):
                 far2[i, j] = -1.0
-        for qq in range(Q):
-            pa = pairs[2 * qq]
-            pb = pairs[2 * qq + 1]
-            ja = point_joint[pa]
-            jb = point_joint[pb]
+        for g in range(starts.shape[0] - 1):
+            q0 = starts[g]
+            ja = point_joint[pairs[2 * q0]]
+            jb = point_joint[pairs[2 * q0 + 1]]
             f = far2[ja, jb]
             if f < 0.0:
                 ab = anchor[jb]
@@ -393,40 +412,77 @@ def self_collision_pullback(fp, pairs, pts, pv, jac, acc, radii, point_joint, an
                 far2[jb, ja] = f
             if f == 1.0:
                 continue
-            d0 = pts[k, pa, 0] - pts[k, pb, 0]
-            d1 = pts[k, pa, 1] - pts[k, pb, 1]
-            d2 = pts[k, pa, 2] - pts[k, pb, 2]
-            lim = r_w + radii[pa] + radii[pb]
-            if not (d0 * d0 + d1 * d1 + d2 * d2 < lim * lim):
-                continue
-            dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-            safe = nmax(dist, 1e-9)
-            n0, n1, n2 = d0 / safe, d1 / safe, d2 / safe
-            w0 = pv[k, pa, 0] - pv[k, pb, 0]
-            w1 = pv[k, pa, 1] - pv[k, pb, 1]
-            w2 = pv[k, pa, 2] - pv[k, pb, 2]
-            nw = n0 * w0 + n1 * w1 + n2 * w2
-            curv = (w0 * w0 + w1 * w1 + w2 * w2 - nw * nw) / safe
-            for c in range(NQ):
-                js[c] = (n0 * (jac[k, pa, 0, c] - jac[k, pb, 0, c])
-                         + n1 * (jac[k, pa, 1, c] - jac[k, pb, 1, c])
-                         + n2 * (jac[k, pa, 2, c] - jac[k, pb, 2, c]))
-            jdq = (n0 * (acc[k, pa, 0] - acc[k, pb, 0]) + n1 * (acc[k, pa, 1] - acc[k, pb, 1])
-                   + n2 * (acc[k, pa, 2] - acc[k, pb, 2])) + curv
-            lam, lr = barrier_gaussian(dist - radii[pa] - radii[pb], nw, jdq, fp)
-            add_row(A, b, k, js, lam, lr, ljs)
+            for qq in range(q0, starts[g + 1]):
+                pa = pairs[2 * qq]
+                pb = pairs[2 * qq + 1]
+                d0 = pts[k, pa, 0] - pts[k, pb, 0]
+                d1 = pts[k, pa, 1] - pts[k, pb, 1]
+                d2 = pts[k, pa, 2] - pts[k, pb, 2]
+                lim = r_w + radii[pa] + radii[pb]
+                if not (d0 * d0 + d1 * d1 + d2 * d2 < lim * lim):
+                    continue
+                dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+                safe = nmax(dist, 1e-9)
+                n0, n1, n2 = d0 / safe, d1 / safe, d2 / safe
+                w0 = pv[k, pa, 0] - pv[k, pb, 0]
+                w1 = pv[k, pa, 1] - pv[k, pb, 1]
+                w2 = pv[k, pa, 2] - pv[k, pb, 2]
+                nw = n0 * w0 + n1 * w1 + n2 * w2
+                curv = (w0 * w0 + w1 * w1 + w2 * w2 - nw * nw) / safe
+                for c in range(NQ):
+                    js[c] = (n0 * (jac[k, pa, 0, c] - jac[k, pb, 0, c])
+                             + n1 * (jac[k, pa, 1, c] - jac[k, pb, 1, c])
+                             + n2 * (jac[k, pa, 2, c] - jac[k, pb, 2, c]))
+                jdq = (n0 * (acc[k, pa, 0] - acc[k, pb, 0]) + n1 * (acc[k, pa, 1] - acc[k, pb, 1])
+                       + n2 * (acc[k, pa, 2] - acc[k, pb, 2])) + curv
+                lam, lr = barrier_gaussian(dist - radii[pa] - radii[pb], nw, jdq, fp)
+                add_row(A, b, k, js, lam, lr, ljs)
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
 def joint_limits_pullback(fp, q_min, q_max, q, qd, A, b):
-    """:class:`JointLimitAvoidance`: rows ``q - q_min`` (J = e_j) and ``q_max - q`` (-e_j)."""
+    """:class:`JointLimitAvoidance`: rows ``q - q_min`` (J = e_j) and ``q_max - q`` (-e_j).
+
+    A row at ``r_w`` or farther with a finite rate adds exact zeros when the parameters are
+    regular (:func:`zero_beyond_reach`), so it is skipped: ``A`` and ``b`` start at +0 and
+    never hold -0, so adding a zero of either sign changes no entry.
+    """
     K = q.shape[0]
+    r_w = fp[1]
+    skip = zero_beyond_reach(fp)
     for k in range(K):
         for j in range(NQ):
-            lam_lo, lr_lo = barrier_gaussian(q[k, j] - q_min[j], 1.0 * qd[k, j], 0.0, fp)
-            lam_hi, lr_hi = barrier_gaussian(q_max[j] - q[k, j], -1.0 * qd[k, j], 0.0, fp)
-            A[k, j, j] += lam_lo + lam_hi
-            b[k, j] += lr_lo - lr_hi
+            v = qd[k, j]
+            s_lo = q[k, j] - q_min[j]
+            s_hi = q_max[j] - q[k, j]
+            far = skip and math.isfinite(v)
+            lo = not (far and s_lo >= r_w)
+            hi = not (far and s_hi >= r_w)
+            if lo and hi:
+                lam_lo, lr_lo = barrier_gaussian(s_lo, 1.0 * v, 0.0, fp)
+                lam_hi, lr_hi = barrier_gaussian(s_hi, -1.0 * v, 0.0, fp)
+                A[k, j, j] += lam_lo + lam_hi
+                b[k, j] += lr_lo - lr_hi
+            elif lo:
+                lam_lo, lr_lo = barrier_gaussian(s_lo, 1.0 * v, 0.0, fp)
+                A[k, j, j] += lam_lo
+                b[k, j] += lr_lo
+            elif hi:
+                lam_hi, lr_hi = barrier_gaussian(s_hi, -1.0 * v, 0.0, fp)
+                A[k, j, j] += lam_hi
+                b[k, j] += -lr_hi
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def zero_beyond_reach(fp):
+    """Whether :func:`barrier_gaussian` returns exact zeros (+-0) for every clearance
+    ``s >= r_w`` with a finite rate and ``jdq = 0``: finite parameters, ``r_w > 0`` (the
+    barrier weight is then +0), ``length > 0`` (a finite ``mu``), ``sigma_v != 0`` (a
+    finite gate) and ``max_metric >= 0``."""
+    for i in range(8):
+        if not math.isfinite(fp[i]):
+            return False
+    return fp[1] > 0.0 and fp[3] > 0.0 and fp[5] != 0.0 and fp[7] >= 0.0
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")

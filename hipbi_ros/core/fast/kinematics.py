@@ -28,10 +28,10 @@ use_kernel_cache()  # before the first @njit: see hipbi_ros.core.fast
 #: Joints of the Panda: a compile-time constant, so that the loops over joints unroll.
 NQ = 7
 #: Scratch size of :func:`kinematics_ws` (float64 entries).
-KIN_WS = 267  # R 72, scratch 78, one frame record 117
+KIN_WS = 288  # R 72, scratch 78, one frame record 138
 #: Rows (of 3) of a state's frame record (:func:`state_frames`), and where each part starts.
-FRAME_ROWS = 39
-Z, O, OMEGA, ALPHA, T2 = 0, 7, 15, 23, 31
+FRAME_ROWS = 46
+Z, O, OMEGA, ALPHA, T2, OXZ = 0, 7, 15, 23, 31, 39
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
@@ -87,7 +87,8 @@ def state_frames(k, q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joi
     """State ``k``'s joint frames and rates into the record ``fr`` (rows: world joint
     axes ``z`` from :data:`Z`, frame origins ``o`` from :data:`O`, body angular velocities
     ``omega`` from :data:`OMEGA`, the sums ``alpha`` from :data:`ALPHA` and ``T2`` from
-    :data:`T2`), and ``pts[k]``. Scratch: ``R`` (n + 1, 3, 3), ``sc`` (26, 3)."""
+    :data:`T2`, each joint's ``o_i x z_i`` from :data:`OXZ`), and ``pts[k]``. Scratch: ``R``
+    (n + 1, 3, 3), ``sc`` (26, 3)."""
     n = NQ
     R[0] = 0.0  # the base frame: identity at the origin
     R[0, 0, 0] = 1.0
@@ -117,6 +118,9 @@ def state_frames(k, q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joi
             fr[Z + i, r] = (R[i + 1, r, 0] * axis[i, 0] + R[i + 1, r, 1] * axis[i, 1]
                            + R[i + 1, r, 2] * axis[i, 2])
             sc[i, r] = qd[k, i] * fr[Z + i, r]
+        # The Jacobian columns' point-independent part, once per joint (point_terms).
+        cross_into(fr[O + i + 1, 0], fr[O + i + 1, 1], fr[O + i + 1, 2], fr[Z + i, 0],
+                   fr[Z + i, 1], fr[Z + i, 2], fr, OXZ + i)
     # Body angular velocities, joint-origin velocities and the acceleration sums.
     for j in range(n + 1):
         for r in range(3):
@@ -177,12 +181,12 @@ def point_terms(k, p, qd, support, point_joint, pts, fr, pv, jac, acc, tmp):
     x2 = pts[k, p, 2]
     for i in range(n):
         if support[j, i] != 0.0:
-            o0, o1, o2 = fr[O + i + 1, 0], fr[O + i + 1, 1], fr[O + i + 1, 2]
             z0, z1, z2 = fr[Z + i, 0], fr[Z + i, 1], fr[Z + i, 2]
-            # z_i x x + o_i x z_i, as the reference's (P, 4) x (4, 21) product.
-            jac[k, p, 0, i] = (z1 * x2 - z2 * x1) + (o1 * z2 - o2 * z1)
-            jac[k, p, 1, i] = (z2 * x0 - z0 * x2) + (o2 * z0 - o0 * z2)
-            jac[k, p, 2, i] = (z0 * x1 - z1 * x0) + (o0 * z1 - o1 * z0)
+            # z_i x x + o_i x z_i, as the reference's (P, 4) x (4, 21) product (o_i x z_i
+            # from the record: the same value as computed here, once per joint).
+            jac[k, p, 0, i] = (z1 * x2 - z2 * x1) + fr[OXZ + i, 0]
+            jac[k, p, 1, i] = (z2 * x0 - z0 * x2) + fr[OXZ + i, 1]
+            jac[k, p, 2, i] = (z0 * x1 - z1 * x0) + fr[OXZ + i, 2]
         else:
             jac[k, p, 0, i] = 0.0
             jac[k, p, 1, i] = 0.0
