@@ -47,6 +47,12 @@ def test_quick_run_writes_every_section_with_medians_and_p99(tmp_path):
     assert len(r["targets"]) >= 9
     assert r["profiles"]["panda_tick"] and {"function", "own_us"} <= set(
         r["profiles"]["panda_tick"][0])
+    bd = r["profiles"]["panda_rollout_breakdown"]  # where a rollout step's time goes
+    assert {"kinematics", "pullbacks_frame", "blend_solve", *tick["panda"]["experts"]} == set(
+        bd["ns_per_state"]) and all(v >= 0 for v in bd["ns_per_state"].values())
+    assert bd["ns_per_state"]["kinematics"] > 0 and bd["states"] > 0
+    assert set(bd["rows_per_state"]) == {"spheres", "self_collision"}
+    assert 0 <= bd["rows_per_state"]["self_collision"] <= bd["candidate_rows"]["self_collision"]
     assert {"cpu", "cores", "date_utc"} <= set(r["machine"])
 
 
@@ -60,6 +66,8 @@ def test_quick_ros_run_measures_latency_loop_rate_and_node_memory(tmp_path):
         assert STAT <= set(ros["state_to_command_ms"]), name
         loop = ros["controller_loop"]
         assert _is_number(loop["rate_hz"]) and {"median", "p99", "max"} <= set(loop["jitter_ms"])
+        gap = loop["arrival_gap_ms"]  # the longest hold of delivery, and when
+        assert gap["max"] >= loop["period_ms"]["median"] and 0 <= gap["at_s"] <= ros["duration_s"]
         assert all(_is_number(v) for v in ros["peak_rss_mb"].values())
         assert r["peak_memory_mb"][f"nodes_{name}"] == ros["peak_rss_mb"]
     assert STAT <= set(r["ros_latency_ms"])

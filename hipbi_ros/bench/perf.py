@@ -28,8 +28,10 @@ Sections of ``perf.json`` (durations in the unit the key names):
 - ``table1_minutes``: the full Table I run (read from ``runs/table1``, or a measured fraction,
   extrapolated; ``method`` says which).
 - ``targets``: each target of issue 6 with the measured value and whether it holds;
-  ``profiles``: cProfile top entries of the Panda tick and planner cycle. ``DIR/perf.md`` holds
-  the same as tables for the README.
+  ``profiles``: cProfile top entries of the Panda tick and planner cycle, and
+  ``panda_rollout_breakdown`` (:func:`rollout_breakdown`: each compiled stage of a rollout
+  step timed alone, ns per state, with the rows counted). ``DIR/perf.md`` holds the same as
+  tables for the README.
 
 Usage: ``hipbi-perf --out runs/perf`` (about 5 minutes on 2 idle cores); ``--quick`` for a short
 run at tiny sizes (the smoke test).
@@ -236,6 +238,110 @@ def planner_cycles(policy, cost, cfg, states: list, cycles: int, every: int) -> 
         "us_per_sample_integration_step": round(per_step / cfg.substeps, 3),
         "_planner": pl, "_pick": pick,
     }
+
+
+def rollout_breakdown(policy, ctx, horizon: int, states: int = 64, block: int = 16,
+                      reps: int = 200, seed: int = 0) -> dict:
+    """Where a Panda rollout step's time goes: each compiled stage timed alone [ns per state].
+
+    The states are ``states`` of those the planner's last rollout visited (the fast path
+    keeps its buffers), drawn with ``seed``, in batches of ``block`` as the rollout runs
+    them (its work arrays stay in cache), against the world of ``ctx``: kinematics, each
+    expert's pull-back (the others masked out of the table; "frame": zeroing and the
+    table loop with no expert), the blend and solve. Also the rows each distance expert
+    counted per state (clearance below its ``r_w``), since a row's cost is what the
+    pull-backs spend. None when the policy has no Panda fast path or no rollout ran.
+    """
+    from hipbi_ros.core.fast.blend import blend_solve_ws
+    from hipbi_ros.core.fast.experts import EXP_WS, body_scratch, pullbacks_ws
+    from hipbi_ros.core.fast.kinematics import KIN_WS, kinematics_ws
+    from hipbi_ros.core.fast.layout import SELF_COLLISION, SPHERES
+    from hipbi_ros.core.fast.panda import PandaFastPath, context_arrays
+
+    path = policy.fast_path()
+    arrs = context_arrays(ctx) if isinstance(path, PandaFastPath) else None
+    keys = [k for k in getattr(path, "_buffers", {}) if k[0] != "tick" and k[1] == horizon]
+    if arrs is None or not keys:
+        return None
+    buf = path._buffers[max(keys)]
+    qs, qds = buf.qs.reshape(-1, 7), buf.qds.reshape(-1, 7)
+    pick = np.random.default_rng(seed).choice(qs.shape[0], min(states, qs.shape[0]),
+                                              replace=False)
+    c, t = path.consts, path.table
+    E, P, K = t.kinds.shape[0], path.num_points, min(block, pick.size)
+    batches = [(np.ascontiguousarray(qs[pick[i:i + K]]), np.ascontiguousarray(qds[pick[i:i + K]]))
+               for i in range(0, pick.size - K + 1, K)]
+    pts, pv, jac, acc = (np.empty((K, P, 3)), np.empty((K, P, 3)), np.empty((K, P, 3, 7)),
+                         np.empty((K, P, 3)))
+    A, b = np.empty((K, E, 7, 7)), np.empty((K, E, 7))
+    kws, ews = np.empty(KIN_WS), np.empty(EXP_WS)
+    bws = body_scratch(c.anchor.shape[0], arrs[3].shape[0], arrs[6].shape[0])
+
+    def kin(q, qd):
+        kinematics_ws(q, qd, c.w_a, c.w_b, c.w_c, c.w_t, c.axis, c.parents, c.support,
+                      c.point_joint, c.point_offset, pts, pv, jac, acc, kws)
+
+    def pull(kinds, q, qd):
+        pullbacks_ws(kinds, t.fpar, t.vpar, t.span, t.idx, pts, pv, jac, acc, q, qd, c.radii,
+                     *arrs, c.point_joint, c.anchor, c.reach, A, b, ews, bws)
+
+    beta = np.full((K, E), 1.0 / E)
+    a_max = np.asarray(policy.model.a_max, float)
+    out_a, ld, st = np.empty((K, 7)), np.zeros(K), np.zeros(K, dtype=np.int64)
+    A_sum, b_sum, sws, perm = (np.empty((K, 7, 7)), np.empty((K, 7)), np.empty(56),
+                               np.empty(7, dtype=np.int64))
+
+    def timed(stage) -> float:
+        total = 0.0
+        for q, qd in batches:
+            kin(q, qd)
+            stage(q, qd)  # warm
+            t0 = time.perf_counter()
+            for _ in range(reps):
+                stage(q, qd)
+            total += time.perf_counter() - t0
+        return 1e9 * total / (reps * K * len(batches))
+
+    none = np.full_like(t.kinds, -1)
+    frame = timed(lambda q, qd: pull(none, q, qd))
+    ns = {"kinematics": timed(kin), "pullbacks_frame": frame}
+    for e, name in enumerate(policy.names):
+        one = none.copy()
+        one[e] = t.kinds[e]
+        ns[name] = max(0.0, timed(lambda q, qd, k=one: pull(k, q, qd)) - frame)
+
+    def blend(q, qd):
+        pull(t.kinds, q, qd)
+        blend_solve_ws(A, b, beta, 1e-6, a_max, False, out_a, ld, st, A_sum, b_sum, sws, perm)
+
+    all_pull = timed(lambda q, qd: pull(t.kinds, q, qd))
+    ns["blend_solve"] = max(0.0, timed(blend) - all_pull)
+    # Rows counted per state (the kernels' test: clearance below r_w), of the candidates
+    # (points x spheres, pairs).
+    rows, cand = {}, {}
+    for q, qd in batches:
+        kin(q, qd)
+        for e, name in enumerate(policy.names):
+            sel = t.idx[t.span[e, 0]:t.span[e, 1]]
+            r_w = t.fpar[e, 1]
+            if t.kinds[e] == SPHERES and arrs[3].size:
+                d = (np.linalg.norm(pts[:, sel, None, :] - arrs[2][None, None], axis=-1)
+                     - arrs[3][None, None] - c.radii[sel][None, :, None])
+                cand[name] = int(sel.size * arrs[3].size)
+            elif t.kinds[e] == SELF_COLLISION:
+                pa, pb = sel[0::2], sel[1::2]
+                d = (np.linalg.norm(pts[:, pa] - pts[:, pb], axis=-1) - c.radii[pa]
+                     - c.radii[pb])
+                cand[name] = int(pa.size)
+            else:
+                continue
+            rows.setdefault(name, []).append(float((d < r_w).sum()) / K)
+    return {"ns_per_state": {k: round(v, 1) for k, v in ns.items()},
+            "sum_ns_per_state": round(sum(ns.values()), 1),
+            "rows_per_state": {k: round(float(np.mean(v)), 1) for k, v in rows.items()},
+            "candidate_rows": cand,
+            "states": int(K * len(batches)), "block": int(K), "reps": int(reps),
+            "source": "states of the planner's last rollout, world of its last cycle"}
 
 
 # ------------------------------------------------------------------------------------ ROS
@@ -510,6 +616,7 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
         while time.monotonic() - t0 < duration:
             executor.spin_once(timeout_sec=0.05)
         recording.clear()
+        n_refs = len(references)  # the loop's numbers end here (not in the teardown)
         last_seq = seq_shared.value
         t_rec = time.monotonic() - t0
         cpu = {}
@@ -566,8 +673,8 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
         out["controller_cpu_ms_per_state"] = round(1e3 * cpu["controller"] / published, 4)
     # Controller loop: the reference's stamp is the tick time on the controller's clock.
     stamps = np.array([conv.stamp_ns(deserialize_message(d, JointTrajectory).header.stamp)
-                       for _, d in references], dtype=np.int64)
-    arrivals = np.array([t for t, _ in references], dtype=np.int64)
+                       for _, d in references[:n_refs]], dtype=np.int64)
+    arrivals = np.array([t for t, _ in references[:n_refs]], dtype=np.int64)
     if stamps.size > 10:
         per = np.diff(stamps) / 1e6
         arr = np.diff(arrivals) / 1e6
@@ -581,6 +688,11 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
                           "max": round(float(np.max(np.abs(per - 1e3 / rate))), 3)},
             "arrival_jitter_ms": {
                 "p99": round(float(np.percentile(np.abs(arr - 1e3 / rate), 99)), 4)},
+            # The longest wait between two references at the monitor (a hold of delivery,
+            # where the tick stamps have none) and when it began, after the first reference.
+            "arrival_gap_ms": {"max": round(float(np.max(arr)), 3),
+                               "at_s": round(float((arrivals[int(np.argmax(arr))]
+                                                    - arrivals[0]) / 1e9), 3)},
             "ticks": int(stamps.size),
             # How the periods spread, in periods of the target rate: where the ticks go.
             "periods_histogram": period_histogram(per * rate / 1e3),
@@ -871,6 +983,8 @@ def run(a) -> dict:
         q1, qd1, c1 = pick[-1]
         profiles["panda_planner_cycle"] = profile_top(lambda: pl.command(q1, qd1, c1), 1 if
                                                       a.quick else 3)
+        profiles["panda_rollout_breakdown"] = rollout_breakdown(
+            policy, c1, target_cfg.horizon, reps=5 if a.quick else 200)
     else:
         res["planner_cycle_ms"] = not_measured("skipped (--skip planner)")
         res["rollout_us_per_sample_step"] = not_measured("skipped (--skip planner)")
@@ -1073,6 +1187,15 @@ def markdown(res: dict) -> str:
             lat = run_["state_to_command_ms"]
             lines.append(f"| ROS state-to-command latency, {name} controller node at 1 kHz "
                          f"[ms] | {_fmt(lat['median'])} | {_fmt(lat['p99'])} |")
+    bd = res.get("profiles", {}).get("panda_rollout_breakdown")
+    if isinstance(bd, dict):
+        ns = bd["ns_per_state"]
+        rows = ", ".join(f"{k} {v} of {bd['candidate_rows'].get(k)}"
+                         for k, v in bd["rows_per_state"].items())
+        lines += ["", "Panda rollout step, each compiled stage alone [ns per state; "
+                  f"{bd['states']} states of the last rollout]: "
+                  + ", ".join(f"{k} {_fmt(v)}" for k, v in ns.items())
+                  + f" (sum {_fmt(bd['sum_ns_per_state'])}); rows counted per state: {rows}."]
     t1 = res.get("table1_minutes", {})
     tc = t1.get("this_code")
     extra = f"; with this code: {tc['minutes']} min ({tc['method']})" if tc else ""
