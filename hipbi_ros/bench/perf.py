@@ -291,31 +291,42 @@ def rollout_breakdown(policy, ctx, horizon: int, states: int = 64, block: int = 
     A_sum, b_sum, sws, perm = (np.empty((K, 7, 7)), np.empty((K, 7)), np.empty(56),
                                np.empty(7, dtype=np.int64))
 
-    def timed(stage) -> float:
-        total = 0.0
-        for q, qd in batches:
-            kin(q, qd)
-            stage(q, qd)  # warm
-            t0 = time.perf_counter()
-            for _ in range(reps):
-                stage(q, qd)
-            total += time.perf_counter() - t0
-        return 1e9 * total / (reps * K * len(batches))
-
     none = np.full_like(t.kinds, -1)
-    frame = timed(lambda q, qd: pull(none, q, qd))
-    ns = {"kinematics": timed(kin), "pullbacks_frame": frame}
+    stages = {"kinematics": kin, "pullbacks_frame": lambda q, qd: pull(none, q, qd)}
     for e, name in enumerate(policy.names):
         one = none.copy()
         one[e] = t.kinds[e]
-        ns[name] = max(0.0, timed(lambda q, qd, k=one: pull(k, q, qd)) - frame)
+        stages[name] = lambda q, qd, k=one: pull(k, q, qd)
 
     def blend(q, qd):
-        pull(t.kinds, q, qd)
         blend_solve_ws(A, b, beta, 1e-6, a_max, False, out_a, ld, st, A_sum, b_sum, sws, perm)
 
-    all_pull = timed(lambda q, qd: pull(t.kinds, q, qd))
-    ns["blend_solve"] = max(0.0, timed(blend) - all_pull)
+    # Rounds over every stage in turn, so that a drift of the machine's speed reaches them
+    # all alike; per stage the median over rounds. An expert's own time is its pull-back's
+    # minus the frame's, in the same round.
+    rounds = max(3, reps // 20)
+    per = max(1, reps // rounds)
+    laps = {name: [] for name in [*stages, "blend_solve"]}
+    for _ in range(rounds):
+        lap = dict.fromkeys(laps, 0.0)
+        for q, qd in batches:
+            kin(q, qd)
+            for name, stage in stages.items():
+                stage(q, qd)  # warm
+                t0 = time.perf_counter()
+                for _ in range(per):
+                    stage(q, qd)
+                lap[name] += time.perf_counter() - t0
+            pull(t.kinds, q, qd)  # every expert's A and b, then the blend alone
+            blend(q, qd)
+            t0 = time.perf_counter()
+            for _ in range(per):
+                blend(q, qd)
+            lap["blend_solve"] += time.perf_counter() - t0
+        for name in laps:
+            own = lap[name] - (lap["pullbacks_frame"] if name in policy.names else 0.0)
+            laps[name].append(1e9 * own / (per * K * len(batches)))
+    ns = {name: max(0.0, float(np.median(v))) for name, v in laps.items()}
     # Rows counted per state (the kernels' test: clearance below r_w), of the candidates
     # (points x spheres, pairs).
     rows, cand = {}, {}
