@@ -28,7 +28,7 @@ use_kernel_cache()  # before the first @njit: see hipbi_ros.core.fast
 #: Joints of the Panda: a compile-time constant, so that the loops over joints unroll.
 NQ = 7
 #: Scratch size of :func:`kinematics_ws` (float64 entries).
-KIN_WS = 288  # R 72, scratch 78, one frame record 138
+KIN_WS = 309  # R 72, scratch 99, one frame record 138
 #: Rows (of 3) of a state's frame record (:func:`state_frames`), and where each part starts.
 FRAME_ROWS = 46
 Z, O, OMEGA, ALPHA, T2, OXZ = 0, 7, 15, 23, 31, 39
@@ -71,8 +71,8 @@ def kinematics_ws(q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joint
     the rollouts call it for a batch of one at every integration step)."""
     n = NQ
     R = ws[0:72].reshape((n + 1, 3, 3))
-    sc = ws[72:150].reshape((26, 3))
-    fr = ws[150:150 + 3 * FRAME_ROWS].reshape((FRAME_ROWS, 3))
+    sc = ws[72:171].reshape((33, 3))
+    fr = ws[171:171 + 3 * FRAME_ROWS].reshape((FRAME_ROWS, 3))
     tmp = sc[21:23]
     for k in range(q.shape[0]):
         state_frames(k, q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joint,
@@ -88,7 +88,7 @@ def state_frames(k, q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joi
     axes ``z`` from :data:`Z`, frame origins ``o`` from :data:`O`, body angular velocities
     ``omega`` from :data:`OMEGA`, the sums ``alpha`` from :data:`ALPHA` and ``T2`` from
     :data:`T2`, each joint's ``o_i x z_i`` from :data:`OXZ`), and ``pts[k]``. Scratch: ``R``
-    (n + 1, 3, 3), ``sc`` (26, 3)."""
+    (n + 1, 3, 3), ``sc`` (33, 3)."""
     n = NQ
     R[0] = 0.0  # the base frame: identity at the origin
     R[0, 0, 0] = 1.0
@@ -96,7 +96,7 @@ def state_frames(k, q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joi
     R[0, 2, 2] = 1.0
     for r in range(3):
         fr[O, r] = 0.0
-    # sc rows: w 0-6, vo 7-13, wz 14-20, tmp 21-22, M 23-25.
+    # sc rows: w 0-6, vo 7-13, wz 14-20, tmp 21-22, M 23-25, T2 terms 26-32.
     for i in range(n):
         par = parents[i]
         c = np.cos(q[k, i])
@@ -148,19 +148,24 @@ def state_frames(k, q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joi
                    fr[Z + i, 1], fr[Z + i, 2], sc, 14 + i)
         for r in range(3):
             sc[14 + i, r] *= qd[k, i]
+    # Joint i's term of T2, (qd_i zdot_i) x o_i + (qd_i z_i) x odot_i, once per joint; then
+    # each body sums the terms of the joints that move it, in joint order.
+    for i in range(n):
+        cross_into(sc[14 + i, 0], sc[14 + i, 1], sc[14 + i, 2], fr[O + i + 1, 0],
+                   fr[O + i + 1, 1], fr[O + i + 1, 2], sc, 21)
+        cross_into(sc[i, 0], sc[i, 1], sc[i, 2], sc[7 + i, 0], sc[7 + i, 1],
+                   sc[7 + i, 2], sc, 22)
+        for r in range(3):
+            sc[26 + i, r] = sc[21, r] + sc[22, r]
     for j in range(n + 1):
         for r in range(3):
             fr[ALPHA + j, r] = 0.0
             fr[T2 + j, r] = 0.0
         for i in range(n):
             if support[j, i] != 0.0:
-                cross_into(sc[14 + i, 0], sc[14 + i, 1], sc[14 + i, 2], fr[O + i + 1, 0],
-                           fr[O + i + 1, 1], fr[O + i + 1, 2], sc, 21)
-                cross_into(sc[i, 0], sc[i, 1], sc[i, 2], sc[7 + i, 0], sc[7 + i, 1],
-                           sc[7 + i, 2], sc, 22)
                 for r in range(3):
                     fr[ALPHA + j, r] += sc[14 + i, r]
-                    fr[T2 + j, r] += sc[21, r] + sc[22, r]
+                    fr[T2 + j, r] += sc[26 + i, r]
     # The point positions.
     for p in range(point_joint.shape[0]):
         j = point_joint[p]
@@ -179,26 +184,35 @@ def point_terms(k, p, qd, support, point_joint, pts, fr, pv, jac, acc, tmp):
     x0 = pts[k, p, 0]
     x1 = pts[k, p, 1]
     x2 = pts[k, p, 2]
+    # The velocity J qd in the same pass, each component summed over i in order from 0.0
+    # (the zero columns included, so a non-finite rate still gives NaN).
+    v0 = 0.0
+    v1 = 0.0
+    v2 = 0.0
     for i in range(n):
         if support[j, i] != 0.0:
             z0, z1, z2 = fr[Z + i, 0], fr[Z + i, 1], fr[Z + i, 2]
             # z_i x x + o_i x z_i, as the reference's (P, 4) x (4, 21) product (o_i x z_i
             # from the record: the same value as computed here, once per joint).
-            jac[k, p, 0, i] = (z1 * x2 - z2 * x1) + fr[OXZ + i, 0]
-            jac[k, p, 1, i] = (z2 * x0 - z0 * x2) + fr[OXZ + i, 1]
-            jac[k, p, 2, i] = (z0 * x1 - z1 * x0) + fr[OXZ + i, 2]
+            c0 = (z1 * x2 - z2 * x1) + fr[OXZ + i, 0]
+            c1 = (z2 * x0 - z0 * x2) + fr[OXZ + i, 1]
+            c2 = (z0 * x1 - z1 * x0) + fr[OXZ + i, 2]
         else:
-            jac[k, p, 0, i] = 0.0
-            jac[k, p, 1, i] = 0.0
-            jac[k, p, 2, i] = 0.0
-    for r in range(3):
-        v = 0.0
-        for i in range(n):
-            v += jac[k, p, r, i] * qd[k, i]
-        pv[k, p, r] = v
+            c0 = 0.0
+            c1 = 0.0
+            c2 = 0.0
+        jac[k, p, 0, i] = c0
+        jac[k, p, 1, i] = c1
+        jac[k, p, 2, i] = c2
+        qi = qd[k, i]
+        v0 += c0 * qi
+        v1 += c1 * qi
+        v2 += c2 * qi
+    pv[k, p, 0] = v0
+    pv[k, p, 1] = v1
+    pv[k, p, 2] = v2
     cross_into(fr[ALPHA + j, 0], fr[ALPHA + j, 1], fr[ALPHA + j, 2], x0, x1, x2,
                tmp, 0)
-    cross_into(fr[OMEGA + j, 0], fr[OMEGA + j, 1], fr[OMEGA + j, 2], pv[k, p, 0], pv[k, p, 1],
-               pv[k, p, 2], tmp, 1)
+    cross_into(fr[OMEGA + j, 0], fr[OMEGA + j, 1], fr[OMEGA + j, 2], v0, v1, v2, tmp, 1)
     for r in range(3):
         acc[k, p, r] = tmp[0, r] - fr[T2 + j, r] + tmp[1, r]
