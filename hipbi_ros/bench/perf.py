@@ -19,8 +19,9 @@ Sections of ``perf.json`` (durations in the unit the key names):
 - ``ros``: the real controller and planner nodes as processes over DDS (maze scenario; the Panda
   nodes need ``config/panda_dynamic.yaml``), driven by a minimal bridge (a process of its own)
   that publishes ``/joint_states`` at 1 kHz; state-to-command latency (publish to the arrival
-  of the command that answers it), the controller's achieved rate, period jitter and a
-  histogram of its periods, and each node's peak resident memory (``VmHWM``, i.e.
+  of the command that answers it), the controller's achieved rate, period jitter, a
+  histogram of its periods and the longest hold of delivery at the monitor
+  (``arrival_gap_ms``), and each node's peak resident memory (``VmHWM``, i.e.
   ``ru_maxrss``). The controller runs on the first CPU and the planner on the second
   (``controller.cpus`` / ``planner.cpus``; ``--no-pin``: wherever the OS puts them).
 - ``peers``: geometric fabrics and pytorch_mppi (:mod:`hipbi_ros.bench.peers`) run in the same
