@@ -330,26 +330,30 @@ def test_body_bounds_skip_only_rows_that_would_not_count(model, experts, spread)
 
 
 def test_self_collision_pairs_in_any_order_equal_the_reference(model):
-    """The kernel tests the body bounds once per run of pairs on the same two bodies
-    (``body_pair_runs``): the runs are maximal and cover every pair once, whatever the
-    order, and a shuffled pair list (runs of one) still equals the reference."""
-    from hipbi_ros.core.fast.experts import body_pair_runs
-    from hipbi_ros.core.fast.panda import model_constants
+    """The kernel tests the body bounds once per run of pairs on the same two bodies (the
+    table's ``pair_runs``, computed once): the runs are maximal and cover every pair once,
+    whatever the order, and a shuffled pair list (runs of one) still equals the reference."""
+    from hipbi_ros.core.fast.layout import SELF_COLLISION
+    from hipbi_ros.core.fast.panda import PandaFastPath, model_constants, pair_runs
 
     pj = model_constants(model).point_joint
     pairs = model.self_collision_pairs()
     shuffled = pairs[np.random.default_rng(3).permutation(pairs.shape[0])]
     for pr in (pairs, shuffled, pairs[:1], pairs[:0]):
-        flat = pr.astype(np.int64).reshape(-1)
-        starts = body_pair_runs(flat, pj)
-        assert starts[0] == 0 and starts[-1] == pr.shape[0]
+        starts = pair_runs(pr.reshape(-1), pj)
+        assert starts.dtype == np.int64 and starts[0] == 0 and starts[-1] == pr.shape[0]
         bodies = np.stack([pj[pr[:, 0]], pj[pr[:, 1]]], axis=1)
         for g in range(starts.size - 1):
             run = bodies[starts[g]:starts[g + 1]]
             assert starts[g + 1] > starts[g] and (run == run[0]).all()
             if g > 0:  # maximal: a run starts where the bodies change
                 assert (bodies[starts[g]] != bodies[starts[g] - 1]).any()
-    assert body_pair_runs(pairs.astype(np.int64).reshape(-1), pj).size < pairs.shape[0] // 4
+    assert pair_runs(pairs.reshape(-1), pj).size < pairs.shape[0] // 4
+    t = PandaFastPath(model, panda_experts(model)).table  # the runs sit behind the pairs
+    e = int(np.flatnonzero(t.kinds == SELF_COLLISION)[0])
+    np.testing.assert_array_equal(t.idx[t.span[e, 0]:t.span[e, 1]], pairs.reshape(-1))
+    np.testing.assert_array_equal(t.idx[t.span[e, 1]:t.span[e, 2]], pair_runs(pairs, pj))
+    assert (t.span[t.kinds != SELF_COLLISION, 1] == t.span[t.kinds != SELF_COLLISION, 2]).all()
     exps = panda_experts(model, {"self_collision": {"pairs": shuffled}})
     q, qd = _states(model, 32, 23)
     ctx = _context(model, q, np.random.default_rng(6))

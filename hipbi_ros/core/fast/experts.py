@@ -13,8 +13,9 @@ solve as in numpy. ``np.maximum`` / ``np.minimum`` propagate NaN; so do :func:`n
 Parameter layout (built by :mod:`hipbi_ros.core.fast.panda`): ``kinds`` (E,) expert kind codes
 ``GOAL`` ...; ``fpar`` (E, F) scalars (:data:`DIST_FIELDS`, :data:`GOAL_FIELDS`,
 :data:`DAMP_FIELDS` order); ``vpar`` (E, 2, n) vectors (joint limits ``q_min``, ``q_max``;
-damping ``v_max``); ``span`` (E, 2) a slice of ``idx`` (E, 2) with the expert's point indices
-(or pair indices, two per pair).
+damping ``v_max``); ``span`` (E, 3): ``idx[span[e, 0]:span[e, 1]]`` the expert's point
+indices (or pair indices, two per pair), then ``idx[span[e, 1]:span[e, 2]]`` the self
+collision's runs of pairs on the same two bodies (see :func:`self_collision_pullback`).
 """
 
 from __future__ import annotations
@@ -360,39 +361,20 @@ def floor_pullback(fp, points, pts, pv, jac, acc, radii, height, A, b, ws):
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def body_pair_runs(pairs, point_joint):
-    """Starts of the runs of consecutive pairs (``pairs`` (2Q,) flat) on the same two bodies,
-    then Q: (runs + 1,) int."""
-    Q = pairs.shape[0] // 2
-    starts = np.empty(Q + 1, dtype=np.int64)
-    nr = 0
-    for qq in range(Q):
-        ja = point_joint[pairs[2 * qq]]
-        jb = point_joint[pairs[2 * qq + 1]]
-        if (qq == 0 or ja != point_joint[pairs[2 * qq - 2]]
-                or jb != point_joint[pairs[2 * qq - 1]]):
-            starts[nr] = qq
-            nr += 1
-    starts[nr] = Q
-    return starts[:nr + 1]
-
-
-@njit(cache=True, fastmath=False, error_model="numpy")
-def self_collision_pullback(fp, pairs, pts, pv, jac, acc, radii, point_joint, anchor, reach,
-                            far2, A, b, ws):
+def self_collision_pullback(fp, pairs, starts, pts, pv, jac, acc, radii, point_joint, anchor,
+                            reach, far2, A, b, ws):
     """:class:`SelfCollisionAvoidance` over the pairs within reach, ``pairs`` (2Q,) flat.
 
     ``far2`` (bodies, bodies) scratch: 1.0 where two bodies' bounds are out of reach of each
     other (their pairs are skipped: each would fail the test below), -1.0 not yet known. The
-    test is made once per run of pairs on the same two bodies (:func:`body_pair_runs`; the
-    pairs keep their order, so the rows add up in the same order).
+    test is made once per run of pairs on the same two bodies: ``starts`` (runs + 1,), each
+    run's first pair, then Q (:func:`hipbi_ros.core.fast.panda.pair_runs`, in the table).
     """
     r_w = fp[1]
     K = jac.shape[0]
     js = ws[0:NQ]
     ljs = ws[NQ:2 * NQ]
     NB = anchor.shape[0]
-    starts = body_pair_runs(pairs, point_joint)
     for k in range(K):
         for i in range(NB):
             for j in range(NB):
@@ -558,8 +540,8 @@ def pullbacks_ws(kinds, fpar, vpar, span, idx, pts, pv, jac, acc, q, qd, radii, 
             if has_floor:
                 floor_pullback(fpar[e], sel, pts, pv, jac, acc, radii, floor_h, Ae, be, ws)
         elif kind == SELF_COLLISION:
-            self_collision_pullback(fpar[e], sel, pts, pv, jac, acc, radii, point_joint, anchor,
-                                    reach, far2, Ae, be, ws)
+            self_collision_pullback(fpar[e], sel, idx[span[e, 1]:span[e, 2]], pts, pv, jac,
+                                    acc, radii, point_joint, anchor, reach, far2, Ae, be, ws)
         if kind == SPHERES or kind == BOXES or kind == FLOOR or kind == SELF_COLLISION:
             mirror_lower(Ae)  # their rows filled the lower triangle (add_row)
         elif kind == JOINT_LIMITS:

@@ -111,7 +111,10 @@ def no_bounds(bodies: int):
 
 
 class ExpertTable(NamedTuple):
-    """Packed expert parameters: kinds (E,), fpar (E, 8), vpar (E, 2, n), span (E, 2), idx."""
+    """Packed expert parameters: kinds (E,), fpar (E, 8), vpar (E, 2, n), span (E, 3), idx:
+    expert e's point (or flat pair) indices are ``idx[span[e, 0]:span[e, 1]]``; the self
+    collision's runs of pairs on the same two bodies (:func:`pair_runs`) follow them, in
+    ``idx[span[e, 1]:span[e, 2]]`` (empty for the other kinds)."""
 
     kinds: np.ndarray
     fpar: np.ndarray
@@ -171,18 +174,31 @@ def _vector(e, name: str, n: int) -> np.ndarray:
     return v
 
 
-def expert_table(experts, P: int, n: int = 7) -> ExpertTable:
+def pair_runs(pairs, point_joint) -> np.ndarray:
+    """Starts of the runs of consecutive pairs (``pairs`` (2Q,) flat) on the same two bodies
+    of ``point_joint`` (P,), then Q: (runs + 1,) int64. The self-collision kernel makes its
+    body test once per run; the pairs keep their order, so the rows add up as before."""
+    bodies = np.asarray(point_joint, dtype=np.int64)[np.asarray(pairs, dtype=np.int64)]
+    bodies = bodies.reshape(-1, 2)
+    change = np.flatnonzero((bodies[1:] != bodies[:-1]).any(axis=1)) + 1
+    first = [0] if len(bodies) else []
+    return np.concatenate([first, change, [len(bodies)]]).astype(np.int64)
+
+
+def expert_table(experts, P: int, n: int = 7, point_joint=None) -> ExpertTable:
     """Pack the experts' parameters (raises :class:`Unsupported` naming the first obstacle).
 
     Args:
         experts: the E experts, in the order of the temperatures.
         P: number of robot points; n: joints.
+        point_joint: (P,) body of each point, for the self collision's runs of pairs
+            (:func:`pair_runs`); None: every pair a run of its own.
     """
     E = len(experts)
     kinds = np.empty(E, dtype=np.int64)
     fpar = np.zeros((E, _F))
     vpar = np.zeros((E, 2, n))
-    span = np.zeros((E, 2), dtype=np.int64)
+    span = np.zeros((E, 3), dtype=np.int64)
     idx = []
     for i, e in enumerate(experts):
         kind = KINDS.get(type(e))
@@ -219,9 +235,13 @@ def expert_table(experts, P: int, n: int = 7) -> ExpertTable:
             else:
                 sel = (np.arange(P, dtype=np.int64) if e.points is None
                        else _indices(e, "points", e.points, P))
+        runs = np.zeros(0, dtype=np.int64)
+        if kind == kx.SELF_COLLISION:
+            runs = (np.arange(len(sel) // 2 + 1, dtype=np.int64) if point_joint is None
+                    else pair_runs(sel, point_joint))
         start = sum(len(s) for s in idx)
-        span[i] = (start, start + len(sel))
-        idx.append(sel)
+        span[i] = (start, start + len(sel), start + len(sel) + len(runs))
+        idx.append(np.concatenate([sel, runs]).astype(np.int64))
     flat = np.concatenate(idx) if idx else np.zeros(0, dtype=np.int64)
     return ExpertTable(kinds, fpar, vpar, span, np.ascontiguousarray(flat, dtype=np.int64))
 
@@ -234,7 +254,7 @@ def unsupported_reason(model, experts) -> Optional[str]:
         return f"numba is not importable ({fast.import_error()})"
     try:
         consts = model_constants(model)
-        expert_table(experts, consts.radii.shape[0], 7)
+        expert_table(experts, consts.radii.shape[0], 7, consts.point_joint)
     except Unsupported as e:
         return str(e)
     return None
@@ -326,7 +346,8 @@ class PandaFastPath:
 
     def __init__(self, model, experts):
         self.consts = model_constants(model)
-        self.table = expert_table(experts, self.consts.radii.shape[0], 7)
+        self.table = expert_table(experts, self.consts.radii.shape[0], 7,
+                                  self.consts.point_joint)
         self.model = model
         self.expert_ids = [id(e) for e in experts]
         self.num_points = self.consts.radii.shape[0]
@@ -596,8 +617,11 @@ def _tiny_path() -> PandaFastPath:
                       kx.JOINT_LIMITS, kx.DAMPING], dtype=np.int64)
     fpar = np.tile([1.0, 0.2, 1.0, 0.05, 1.0, 0.5, 0.01, 1e6], (7, 1))
     vpar = np.stack([np.full((2, 7), -1.0), np.ones((2, 7))], axis=1)
-    span = np.array([[0, 1], [0, 2], [0, 2], [0, 2], [0, 2], [0, 0], [0, 0]], dtype=np.int64)
-    path.table = ExpertTable(kinds, _f64(fpar), _f64(vpar), span, np.arange(2, dtype=np.int64))
+    # Points 0 and 1 for every expert; the self collision's pair (0, 1), one run: (0, 1).
+    span = np.array([[0, 1, 1], [0, 2, 2], [0, 2, 2], [0, 2, 2], [0, 2, 4], [0, 0, 0],
+                     [0, 0, 0]], dtype=np.int64)
+    path.table = ExpertTable(kinds, _f64(fpar), _f64(vpar), span,
+                             np.array([0, 1, 0, 1], dtype=np.int64))
     path.model = SimpleNamespace(radii=path.consts.radii, a_max=np.ones(7), v_max=np.ones(7),
                                  q_min=-np.ones(7), q_max=np.ones(7))
     path.num_points = 2
