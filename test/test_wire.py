@@ -166,6 +166,27 @@ def test_joint_state_reader_reads_what_the_message_path_reads(msgs):
         assert outcome(lambda: reader.read(blob)) == want
 
 
+def test_joint_state_reader_parses_a_names_section_once(monkeypatch):
+    """A stream with the same names is parsed by rclpy once, whatever the frame ids (the
+    names section is keyed from its aligned start), and every sample equals the message
+    path's; new names are parsed again."""
+    calls = []
+    real = wire.deserialize_message
+    monkeypatch.setattr(wire, "deserialize_message", lambda *a: calls.append(1) or real(*a))
+    reader = wire.JointStateReader(PANDA)
+    rng = np.random.default_rng(2)
+    for i in range(40):
+        msg = conv.joint_state_msg(PANDA, rng.normal(size=7), rng.normal(size=7), 10 + i,
+                                   frame=["", "base", "panda_link0", "w"][i % 4])
+        want = outcome(lambda: conv.joint_state_from_msg(msg, PANDA))
+        assert outcome(lambda: reader.read(serialize_message(msg))) == want
+    assert len(calls) == 1
+    other = PANDA[::-1] + ["finger_1"]
+    msg = conv.joint_state_msg(other, np.arange(8.0), np.zeros(8), 99)
+    assert reader.read(serialize_message(msg)).q.tolist() == list(range(6, -1, -1))
+    assert len(calls) == 2
+
+
 def test_joint_state_reader_falls_back_on_what_it_does_not_parse():
     """A truncated or foreign buffer goes to rclpy's deserializer (whose error it raises)."""
     msg = conv.joint_state_msg(PANDA, np.arange(7.0), np.zeros(7), 5)

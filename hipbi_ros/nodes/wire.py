@@ -187,6 +187,16 @@ class _Cursor:
             raise _Malformed
         self.pos += n
 
+    def string(self) -> bytes:
+        """The next string as its length field and its bytes (with the NUL), without the
+        padding before them: the same for the same string, wherever it sits."""
+        n = self.u32()
+        p = self.pos
+        if n == 0 or p + n > self.end or self.blob[p + n - 1] != 0:
+            raise _Malformed
+        self.pos = p + n
+        return self.blob[p - 4:p + n]
+
     def doubles(self) -> np.ndarray:
         n = self.u32()
         p = self.pos + (-(self.pos - 4) % 8) if n else self.pos
@@ -232,11 +242,11 @@ class JointStateReader:
         c = _Cursor(blob)
         c.pos = 12
         c.skip_string()  # header.frame_id
-        start = c.pos
         count = c.u32()
-        for _ in range(count):
-            c.skip_string()
-        key = blob[start:c.pos]
+        # The names as their length fields and bytes, without the padding between them
+        # (which senders, rclpy among them, leave uninitialised: a key with the padding
+        # missed on the same names, and each such state went through rclpy's deserializer).
+        key = b"".join([count.to_bytes(4, "little"), *[c.string() for _ in range(count)]])
         pos = c.doubles()
         vel = c.doubles()
         c.doubles()  # effort: read past, unused (a truncated one is malformed, as in rclpy)
