@@ -436,3 +436,25 @@ def test_takes_info_follows_rclpys_rule_for_callbacks():
     assert not takes_info(lambda *a: None)
     assert not takes_info(C().one) and takes_info(C().two)
     assert not takes_info(print)  # a builtin
+
+
+@pytest.mark.parametrize("sim", [False, True])
+def test_the_inputs_ros_time_is_the_node_clocks(sim):
+    """``WorldInputs.ros_now_ns`` (the stamp checks' and the tick's ROS time) reads what the
+    node's clock reads: the system clock, or sim time under ``use_sim_time``."""
+    from hipbi_ros.nodes.controller import Controller
+
+    rclpy.init(args=["--ros-args", "-p", "scenario:=maze", "-p",
+                     f"use_sim_time:={'true' if sim else 'false'}"])
+    node = None
+    try:
+        node = Controller()
+        c0 = node.get_clock().now().nanoseconds
+        t = node.inputs.ros_now_ns()
+        c1 = node.get_clock().now().nanoseconds
+        assert isinstance(t, int) and c0 <= t <= c1
+        assert (t == 0) == sim  # sim time before any /clock message reads 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -206,7 +206,7 @@ class Controller(Node):
             self.ref = inputs.model_state()
             state_stamp = inputs.state.stamp_ns
         q, qd = self.ref
-        ros_now = self.get_clock().now().nanoseconds
+        ros_now = inputs.ros_now_ns()
         dt = self.dt * self.ts
 
         def policy(beta):

@@ -111,6 +111,14 @@ class WorldInputs:
             return self.node.get_clock().now().nanoseconds / 1e9
         return time.monotonic()
 
+    def ros_now_ns(self) -> int:
+        """The node's ROS time [ns]: without sim time, the system clock that rclpy's ROS
+        clock reads (``time.time_ns``, a C call instead of rclpy's Python wrappers: it is
+        read twice per joint state); with sim time, the node's clock."""
+        if self.sim_time:
+            return self.node.get_clock().now().nanoseconds
+        return time.time_ns()
+
     def reject(self, topic: str, err: Exception) -> None:
         self.rejected[topic] += 1
         self.last_rejection[topic] = str(err)[:160]
@@ -120,7 +128,7 @@ class WorldInputs:
 
     def accept_stamp(self, key: str, stamp_ns: int) -> float:
         """Check a header stamp (raises StampError); return it on the local clock [s]."""
-        ros_now = self.node.get_clock().now().nanoseconds / 1e9
+        ros_now = self.ros_now_ns() / 1e9
         self.gates[key].check(stamp_ns / 1e9, ros_now)
         return receiver_stamp(stamp_ns / 1e9, ros_now, self.local_now())
 
