@@ -300,7 +300,8 @@ def rollout_breakdown(policy, ctx, horizon: int, states: int = 64, block: int = 
         stages[name] = lambda q, qd, k=one: pull(k, q, qd)
 
     def blend(q, qd):
-        blend_solve_ws(A, b, beta, 1e-6, a_max, False, out_a, ld, st, A_sum, b_sum, sws, perm)
+        blend_solve_ws(A, b, beta, float(policy.ridge), a_max, False, out_a, ld, st, A_sum,
+                       b_sum, sws, perm)
 
     # Rounds over every stage in turn, so that a drift of the machine's speed reaches them
     # all alike; per stage the median over rounds. An expert's own time is its pull-back's

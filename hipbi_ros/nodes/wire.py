@@ -182,10 +182,7 @@ class _Cursor:
         return _U32.unpack_from(self.blob, p)[0]
 
     def skip_string(self) -> None:
-        n = self.u32()
-        if n == 0 or self.pos + n > self.end or self.blob[self.pos + n - 1] != 0:
-            raise _Malformed
-        self.pos += n
+        self.string()
 
     def string(self) -> bytes:
         """The next string as its length field and its bytes (with the NUL), without the
