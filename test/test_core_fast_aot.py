@@ -143,9 +143,12 @@ def test_arguments_outside_the_signature_go_to_numba_not_to_the_compiled_code(bu
         "int dt": good[:4] + [1] + good[5:],
         "list": [[0.0, 0.0]] + good[1:],
         "too few": good[:-1],
+        "None array": [None] + good[1:],
+        "None scalar": good[:4] + [None] + good[5:],
     }
     for what, args in bad_cases.items():
         assert not checked.matches(args), what
+        assert checked.matches(good), what  # a refused call leaves the checked ones valid
     strided = np.array([0.3, 9.0, -0.2, 9.0])[::2]  # read as contiguous it would be wrong
     out, ref = np.empty(2), np.empty(2)
     with pytest.warns(RuntimeWarning, match="outside its ahead-of-time signature"):

@@ -32,6 +32,8 @@ def test_quick_run_writes_every_section_with_medians_and_p99(tmp_path):
     for scene in ("panda", "point_2d_maze"):
         assert STAT <= set(tick[scene]) and _is_number(tick[scene]["p99"])
     assert len(tick["panda"]["experts"]) == 8 and tick["panda"]["spheres"] == 5
+    node = tick["panda"]["node_path"]  # the node's own tick: every replayed tick fused
+    assert STAT <= set(node) and node["fused_ticks"] == node["n"] > 0
     assert tick["point_2d_maze"]["circles"] == 20
     for key in ("panda_la25_benchmark", "panda_la25_target", "maze_la75"):
         assert PLANNER <= set(r["planner_cycle_ms"][key]), key

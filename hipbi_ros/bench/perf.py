@@ -183,6 +183,43 @@ def replay_ticks(policy, states: list, beta, dt: float) -> list:
     return times
 
 
+def replay_node_ticks(policy, states: list, beta, dt: float) -> dict:
+    """The Panda ticks as the controller node runs them in NORMAL mode (``Supervisor.step``
+    with the fused tick of ``PandaFastPath.tick``: world predicted, action, command limiter,
+    integration in one compiled call), back to back on the recorded states. Each recorded
+    context is a new snapshot, so its arrays are packed on every tick (the node packs a
+    snapshot once for the ticks until the next obstacle message)."""
+    from hipbi_ros.core.safety import Limits, SafetyConfig, Supervisor
+
+    model = policy.model
+    path = policy.fast_path()
+    beta = np.asarray(beta, float)
+    sup = Supervisor(Limits.of_model(model), SafetyConfig(), beta)
+    consts = sup.limiter.kernel_constants
+    fused_ok = path is not None and hasattr(path, "tick") and consts is not None
+    times, fused = [], 0
+    for k, (q, qd, ctx) in enumerate(states):
+        q2, qd2 = np.atleast_2d(q), np.atleast_2d(qd)
+        now = 1.0 + k * dt
+        sup.state(now)
+        sup.temperatures(beta, now)
+        t0 = time.perf_counter()
+
+        def act(b, q2=q2, qd2=qd2, ctx=ctx):
+            return policy.action(q2, qd2, ctx.predict(0.5 * dt), b)[0]
+
+        def one_call(b, a_prev, q2=q2, qd2=qd2, ctx=ctx):
+            return path.tick(q2, qd2, ctx, 0.5 * dt, b, policy.ridge, consts, a_prev, dt)
+
+        d = sup.step(now, q2[0], qd2[0], dt, act, one_call if fused_ok else None)
+        out = d.integrated if d.integrated is not None else model.integrate(q2, qd2,
+                                                                            d.a[None], dt)
+        sup.applied(out[2][0])
+        times.append(time.perf_counter() - t0)
+        fused += d.integrated is not None
+    return {"times": times, "fused": fused}
+
+
 def maze_setup(seed: int = 0, lookahead: Optional[int] = None):
     from hipbi_ros import scenario as scen
 
@@ -938,6 +975,7 @@ def run(a) -> dict:
     ctx_states = [(q, qd, c) for q, qd, c in zip(loop["states"]["q"], loop["states"]["qd"],
                                                  loop["contexts"])]
     rep = replay_ticks(policy, ctx_states[warm:], loop["beta"], 0.01)
+    node_rep = replay_node_ticks(policy, ctx_states[warm:], loop["beta"], 0.01)
     w = np.asarray(s_maze.rmpflow_weights, float)
     mrep = replay_ticks(s_maze.policy, mloop["states"][warm:], w / w.sum(), 1.0)
     res["controller_tick_us"] = {
@@ -945,7 +983,13 @@ def run(a) -> dict:
                   "spheres": int(loop["states"]["sphere_radii"].shape[0]),
                   "robot_points": int(policy.model.num_points), "scene": "dynamic, 100 Hz",
                   "source": source,
-                  "closed_loop": stats(loop["times"][warm:], 1e6)},
+                  "closed_loop": stats(loop["times"][warm:], 1e6),
+                  "node_path": {**stats(node_rep["times"], 1e6),
+                                "fused_ticks": node_rep["fused"],
+                                "measures": "Supervisor.step + integration as the controller "
+                                            "node runs a NORMAL tick: the fused compiled tick "
+                                            "(world predicted, action, command limiter, "
+                                            "integration), limiter included"}},
         "point_2d_maze": {**stats(mrep, 1e6), "experts": s_maze.policy.names,
                           "circles": mloop["circles"],
                           "closed_loop": stats(mloop["times"][warm:], 1e6)},
@@ -1170,6 +1214,10 @@ def markdown(res: dict) -> str:
     lines += ["", "| timing | median | p99 |", "|---|---|---|",
               f"| HiPBI controller tick, Panda, 8 experts, 5 moving spheres [us] | "
               f"{_fmt(tick['panda']['median'])} | {_fmt(tick['panda']['p99'])} |",
+              *([f"| the same ticks as the controller node runs them (one fused call, command "
+                 f"limiter included) [us] | {_fmt(tick['panda']['node_path']['median'])} | "
+                 f"{_fmt(tick['panda']['node_path']['p99'])} |"]
+                if "node_path" in tick["panda"] else []),
               f"| HiPBI controller tick, 2-D point, 20 circles [us] | "
               f"{_fmt(tick['point_2d_maze']['median'])} | {_fmt(tick['point_2d_maze']['p99'])} |"]
     fab = res.get("peers", {}).get("fabrics", {})

@@ -126,6 +126,13 @@ class CommandLimiter:
                     lim.q_min, lim.q_max, lim.v_max, lim.a_max, lim.j_max, hard.v_max,
                     hard.a_max))
 
+    @property
+    def kernel_constants(self) -> Optional[tuple]:
+        """The compiled port's limit arrays (shrunk ``q_min``, ``q_max``, ``v_max``,
+        ``a_max``, ``j_max``, hard ``v_max``, ``a_max``), or None when this limiter runs the
+        numpy reference (a fused tick may then not stand in for it)."""
+        return self._consts if self._kernel is not None else None
+
     def limit(self, q, qd, a_prev, a_req, dt: float) -> np.ndarray:
         """Limited acceleration for one control period.
 
@@ -436,6 +443,9 @@ class Decision(NamedTuple):
         beta: (E,) temperatures used, or None when braking.
         reason: why the policy's request was replaced by a brake ('' if it was not).
         changed: the mode differs from the previous tick's.
+        integrated: ``(q_next (1, n), qd_next (1, n), a_applied (1, n))``, the model's
+            integration of ``a`` when the fused tick computed it (:meth:`Supervisor.step`'s
+            ``fused``); None: the caller integrates.
     """
 
     mode: Mode
@@ -443,6 +453,7 @@ class Decision(NamedTuple):
     beta: Optional[np.ndarray]
     reason: str
     changed: bool
+    integrated: Optional[tuple] = None
 
 
 @dataclass
@@ -504,7 +515,8 @@ class Supervisor:
                     and np.all(np.abs(self.a_prev) <= rel * self.limits.a_max))
 
     def step(self, now: float, q, qd, dt: float,
-             policy: Callable[[np.ndarray], np.ndarray]) -> Decision:
+             policy: Callable[[np.ndarray], np.ndarray],
+             fused: Optional[Callable] = None) -> Decision:
         """One tick.
 
         Args:
@@ -513,6 +525,12 @@ class Supervisor:
             dt: tick [model time units].
             policy: beta (E,) -> requested acceleration (n,); only called in NORMAL /
                 DEGRADED. If it raises or returns non-finite values, the tick brakes.
+            fused: optional ``(beta, a_prev) -> (a, q_next, qd_next, a_applied)`` or None:
+                the policy, :attr:`limiter` and the model's integration in one call (e.g.
+                :meth:`PandaFastPath.tick <hipbi_ros.core.fast.panda.PandaFastPath.tick>`),
+                tried first in NORMAL / DEGRADED. It must give what ``policy``, the limiter
+                and ``integrate`` give; None hands the tick to ``policy`` (anything it
+                would refuse, or that could fail, goes there).
         """
         q, qd = np.asarray(q, float).reshape(-1), np.asarray(qd, float).reshape(-1)
         mode = self.mode(now)
@@ -523,6 +541,15 @@ class Supervisor:
         beta, reason, a_req = None, "", None
         if mode in (Mode.NORMAL, Mode.DEGRADED):
             beta, _ = self.fallback.beta(now)
+            out = None
+            if fused is not None:
+                try:
+                    out = fused(beta, self.a_prev)
+                except Exception:  # noqa: BLE001 - the policy's own path decides then
+                    out = None
+            if out is not None:
+                self.a_prev = out[0]
+                return Decision(mode, out[0], beta, "", changed, out[1:])
             try:
                 a_req = np.asarray(policy(beta), float).reshape(q.shape)
             except Exception as e:  # noqa: BLE001 - a failing policy must brake, not stop

@@ -212,8 +212,11 @@ class Controller(Node):
         def policy(beta):
             return self.policy.action(q, qd, inputs.context(ros_now), beta)[0]
 
-        d = sup.step(now, q[0], qd[0], dt, policy)
-        q_n, qd_n, a = self.model.integrate(q, qd, d.a[None], dt)
+        d = sup.step(now, q[0], qd[0], dt, policy, self._fused_tick(q, qd, ros_now, dt))
+        if d.integrated is not None:
+            q_n, qd_n, a = d.integrated
+        else:
+            q_n, qd_n, a = self.model.integrate(q, qd, d.a[None], dt)
         sup.applied(a[0])
         self.ref = (q_n, qd_n)
         self.publish(q_n[0], qd_n[0], a[0], ros_now)
@@ -236,6 +239,24 @@ class Controller(Node):
             timeout = float(self.params["controller.stop_timeout"])
             if sup.at_rest(qd_n[0]) or time.monotonic() - self.stop_requested > timeout:
                 self.finish_stop()
+
+    def _fused_tick(self, q, qd, ros_now: int, dt: float):
+        """The NORMAL tick's policy, limiter and integration in one compiled call
+        (:meth:`PandaFastPath.tick <hipbi_ros.core.fast.panda.PandaFastPath.tick>`, the same
+        results to the bit), or None where it does not apply (the point mass, the numpy
+        reference, a limiter without its compiled port)."""
+        path = self.policy.fast_path()
+        consts = self.supervisor.limiter.kernel_constants
+        if path is None or consts is None or not hasattr(path, "tick") \
+                or self.model is not self.policy.model:
+            return None
+        inputs, ridge = self.inputs, self.policy.ridge
+
+        def fused(beta, a_prev):
+            ctx, age = inputs.context_at(ros_now)
+            return path.tick(q, qd, ctx, age, beta, ridge, consts, a_prev, dt)
+
+        return fused
 
     def _wire(self):
         """The serialized command and reference templates (:mod:`~hipbi_ros.nodes.wire`) for

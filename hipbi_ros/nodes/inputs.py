@@ -199,14 +199,20 @@ class WorldInputs:
         """World in model units, predicted from the goal's stamp to ``now_ns`` (at most
         ``obstacle_timeout`` ahead: stale obstacles are held at their last predicted
         positions, never dropped)."""
+        ctx, age = self.context_at(now_ns)
+        return ctx.predict(age)
+
+    def context_at(self, now_ns: int) -> tuple:
+        """``(snapshot, age)``: the world in model units at the goal's stamp, and how far
+        [model time] :meth:`context` predicts it for ``now_ns``. The snapshot is the same
+        object until a new goal, spheres or boxes message arrives."""
         key = (id(self.goal), id(self.spheres), id(self.boxes), self.time_scale)
         if self._cache_key != key:  # rebuild only when a new snapshot arrived
             ctx = conv.world_context(self.goal, self.spheres, self.boxes, self.floor_height, 0.0)
             self._cache = conv.context_to_model(ctx, self.time_scale)
             self._cache_key = key
-        ctx = self._cache
         age_s = self.config.prediction_age((now_ns - self.stamps["goal"]) / 1e9)
-        return ctx.predict(age_s * self.time_scale)
+        return self._cache, age_s * self.time_scale
 
     def model_state(self):
         """(q (1, n), qd (1, n)) of the latest joint state in model units."""

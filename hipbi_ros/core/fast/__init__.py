@@ -146,9 +146,11 @@ def warm_up(parallel: bool = False, which: Optional[str] = None,
         CommandLimiter(Limits(-one, one, one, one, 10.0 * one)).limit(
             0.0 * one, 0.0 * one, 0.0 * one, np.full(2, np.nan), 0.01)
     else:
+        from hipbi_ros.core.fast.integrator import warm_up_integrator
         from hipbi_ros.core.fast.limiter import warm_up_limiter
 
         warm_up_limiter()  # every controller's command limiter
+        warm_up_integrator()  # and every model's integration step
     if which in (None, "panda"):
         warm_up_kernels(parallel, rollout, tick_only=ahead)
     if which in (None, "planar"):

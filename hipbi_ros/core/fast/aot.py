@@ -2,8 +2,10 @@
 controller process loads neither numba nor LLVM.
 
 A controller calls three kernels per tick: :func:`~hipbi_ros.core.fast.fused.panda_step`
-(the Panda's blended action), :func:`~hipbi_ros.core.fast.planar_experts.planar_step` (the
-point mass's) and :func:`~hipbi_ros.core.fast.limiter.limit_into` (the command limiter).
+(the Panda's blended action) or :func:`~hipbi_ros.core.fast.planar_experts.planar_step` (the
+point mass's), :func:`~hipbi_ros.core.fast.limiter.limit_into` (the command limiter) and
+:func:`~hipbi_ros.core.fast.integrator.integrate_into` (the model's integration step); the
+Panda's NORMAL ticks run all of them in one call, :func:`~hipbi_ros.core.fast.tick.panda_tick`.
 Loading them through numba costs the process numba itself and LLVM's code generator (about
 110 MB resident, see the README's Speed section). :func:`build` compiles the same functions,
 with the argument types the runtime uses (those of :func:`hipbi_ros.core.fast.warm_up`),
@@ -36,6 +38,8 @@ import os
 import sys
 import time
 import warnings
+from itertools import compress
+from operator import is_not
 from typing import Optional
 
 import numpy as np
@@ -49,12 +53,15 @@ ENV_SWITCH = "HIPBI_AOT"
 #: (exported name, kernel module, function) of each tick kernel.
 EXPORTS = (
     ("panda_step", "hipbi_ros.core.fast.fused", "panda_step"),
+    ("panda_tick", "hipbi_ros.core.fast.tick", "panda_tick"),
     ("planar_step", "hipbi_ros.core.fast.planar_experts", "planar_step"),
     ("limit_into", "hipbi_ros.core.fast.limiter", "limit_into"),
+    ("integrate_into", "hipbi_ros.core.fast.integrator", "integrate_into"),
 )
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 _LOADED: list = []  # [(module or None, reason or None)]
+_NEVER = object()  # no argument is this object: a position not checked yet
 
 
 def _hash_int(tag: str) -> int:
@@ -103,16 +110,18 @@ class _Checked:
         # constant and work arrays on every tick: those are checked once, the others
         # (state, context, temperatures) on every call. An array's dtype, dimensions and
         # order are fixed for the object's life (our code never assigns them in place).
-        self._seen = [None] * len(self._spec)
+        self._seen = [_NEVER] * len(self._spec)  # scalars stay _NEVER: checked every call
 
     def matches(self, args) -> bool:
         if len(args) != len(self._spec):
             return False
-        seen = self._seen
-        for i, (a, (kind, t, nd)) in enumerate(zip(args, self._spec)):
+        seen, spec = self._seen, self._spec
+        # Only the arguments that are not the objects checked last time are visited in
+        # Python (the identity test runs in C): a tick has 60 arguments, about 8 of them new.
+        for i in compress(range(len(args)), map(is_not, args, seen)):
+            a = args[i]
+            kind, t, nd = spec[i]
             if kind == "array":
-                if a is seen[i]:
-                    continue
                 if (type(a) is not np.ndarray or a.dtype != t or a.ndim != nd
                         or not a.flags.c_contiguous):
                     return False
@@ -206,6 +215,7 @@ def build(directory: str = HERE, verbose: bool = False) -> str:
     """
     from numba import types
 
+    from hipbi_ros.core.fast.integrator import warm_up_integrator
     from hipbi_ros.core.fast.limiter import warm_up_limiter
     from hipbi_ros.core.fast.panda import warm_up_kernels
     from hipbi_ros.core.fast.planar import warm_up_planar_kernels
@@ -222,6 +232,7 @@ def build(directory: str = HERE, verbose: bool = False) -> str:
     package._LOADED[:] = [(None, "building the ahead-of-time module")]
     try:
         warm_up_limiter()
+        warm_up_integrator()
         warm_up_kernels(rollout=False)
         warm_up_planar_kernels(rollout=False)
     finally:

@@ -354,6 +354,8 @@ class PandaFastPath:
         self._buffers: dict = {}
         self._tick_args = None
         self._tick_lock = threading.Lock()  # the tick's work arrays: one caller at a time
+        self._fused = None
+        self._ctx_cache = None
 
     def _alloc_kin(self, K: int):
         P = self.num_points
@@ -455,6 +457,65 @@ class PandaFastPath:
                 bad = np.flatnonzero(status)
                 a[bad] = self.model.clip_acceleration(solve_spd(A_sum[bad], b_sum[bad], ridge))
         return a
+
+    def tick(self, q, qd, ctx, age: float, beta, ridge: float, limiter: tuple, a_prev,
+             dt: float) -> Optional[tuple]:
+        """A controller's NORMAL tick in one call (:func:`~hipbi_ros.core.fast.tick.panda_tick`):
+        ``ctx.predict(age)``, :meth:`action`, the command limiter and the model's
+        integration step, to the bit as those four in Python.
+
+        Args:
+            q, qd: (1, 7) state [rad], [rad/s]; ctx: the world at its snapshot; age: the
+                prediction [s].
+            beta: (E,) temperatures; ridge: relative ridge of the solve.
+            limiter: the limiter's constants (``CommandLimiter._consts``, 7 (7,) arrays).
+            a_prev: (7,) last applied acceleration; dt: control period [s].
+
+        Returns:
+            ``(a_limited (7,), q_next (1, 7), qd_next (1, 7), a_applied (1, 7))`` (fresh
+            arrays), or None where the Python sequence must serve the tick instead: a context
+            the kernels do not cover, inputs it would refuse, a zero pivot (see the kernel).
+        """
+        arrs = self._ctx_arrays(ctx)
+        if arrs is None:
+            return None
+        q, qd, beta, a_prev = _f64(q), _f64(qd), _f64(beta), _f64(a_prev)
+        if (q.shape != (1, 7) or qd.shape != (1, 7) or a_prev.shape != (7,)
+                or beta.shape != (self.table.kinds.shape[0],) or len(limiter) != 7):
+            return None
+        work = self._buffers.get("fused")
+        if work is None:
+            pts, pv, jac, acc = self._alloc_kin(1)
+            E = self.table.kinds.shape[0]
+            work = (pts, pv, jac, acc, np.empty((1, E, 7, 7)), np.empty((1, E, 7)),
+                    np.empty((1, 7)), np.zeros(1), np.zeros(1, dtype=np.int64),
+                    np.empty((1, 7, 7)), np.empty((1, 7)))
+            m = self.model
+            self._buffers["fused"] = work
+            self._fused_limits = tuple(_f64(x) for x in (m.a_max, m.v_max, m.q_min, m.q_max))
+        if self._tick_args is None:
+            self.action(q, qd, ctx, beta[None], ridge)  # packs the constants, loads the kernel
+        if self._fused is None:
+            self._fused = tick_kernel("panda_tick")
+        out = (np.empty(7), np.empty((1, 7)), np.empty((1, 7)), np.empty((1, 7)))
+        with self._tick_lock:
+            self._fused(q, qd, *self._tick_args, *arrs[:9], float(arrs[9]), float(age),
+                        beta[None], float(ridge), *self._fused_limits, a_prev, float(dt),
+                        *limiter, *work, *out)
+            if work[8][0] != 0:
+                return None
+        return out
+
+    def _ctx_arrays(self, ctx):
+        """:func:`context_arrays` of ``ctx``, kept while the same context object comes back
+        (a controller predicts one snapshot for many ticks; contexts are frozen and their
+        arrays never written in place by this package)."""
+        cached = self._ctx_cache
+        if cached is not None and cached[0] is ctx:
+            return cached[1]
+        arrs = context_arrays(ctx)
+        self._ctx_cache = (ctx, arrs)
+        return arrs
 
     def buffers(self, N: int, H: int) -> RolloutBuffers:
         """Output arrays for N samples over H steps, allocated once per (N, H).
@@ -629,6 +690,8 @@ def _tiny_path() -> PandaFastPath:
     path._buffers = {}
     path._tick_args = None
     path._tick_lock = threading.Lock()
+    path._fused = None
+    path._ctx_cache = None
     ctx = Context(np.zeros(3), spheres=Spheres(np.ones((1, 3)), np.ones(1), np.zeros((1, 3))),
                   boxes=Boxes(np.ones((1, 3)), np.ones((1, 3)), np.zeros((1, 3))),
                   floor_height=0.0)
@@ -651,13 +714,17 @@ def warm_up_kernels(parallel: bool = False, rollout: bool = True,
     path = _tiny_path()
     q, qd = np.full((1, 7), 0.1), np.full((1, 7), 0.2)
     beta = np.full((1, 7), 1.0 / 7)
+    one = np.ones(7)
+    limiter = (-one, one, one, one, 10.0 * one, one, one)
     if tick_only:
         path.action(q, qd, path._warm_ctx, beta, 1e-6)
+        path.tick(q, qd, path._warm_ctx, 0.01, beta[0], 1e-6, limiter, 0.0 * one, 0.001)
         return
     kin = path.kinematics(q, qd)
     path.pullbacks_at(kin, path._warm_ctx)
     path.step(q, qd, path._warm_ctx, beta, 1e-6, True)
     path.action(q, qd, path._warm_ctx, beta, 1e-6)
+    path.tick(q, qd, path._warm_ctx, 0.01, beta[0], 1e-6, limiter, 0.0 * one, 0.001)
     if not rollout:
         return
     from hipbi_ros.core.rollout import forecast

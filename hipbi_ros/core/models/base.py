@@ -15,6 +15,25 @@ import numpy as np
 from hipbi_ros.core.exceptions import ShapeError, check_finite
 from hipbi_ros.core.types import Kinematics
 
+_INTEGRATOR: list = []  # [kernel or None] per process, see compiled_integrator()
+
+
+def compiled_integrator():
+    """The compiled integration kernel (ahead of time when built, see
+    :mod:`hipbi_ros.core.fast.aot`), or None: numba absent, or ``HIPBI_FAST=0``."""
+    from hipbi_ros.core import fast as fast_pkg
+
+    if not fast_pkg.env_enabled():
+        return None
+    if not _INTEGRATOR:
+        kernel = None
+        if fast_pkg.tick_available():
+            from hipbi_ros.core.fast.aot import tick_kernel
+
+            kernel = tick_kernel("integrate_into")
+        _INTEGRATOR.append(kernel)
+    return _INTEGRATOR[0]
+
 
 class RobotModel(ABC):
     """A robot as the core sees it.
@@ -64,9 +83,46 @@ class RobotModel(ABC):
     def integrate(self, q, qd, a, dt: float):
         """One semi-implicit Euler step of ``dt`` [s] within the limits.
 
+        Compiled (:mod:`hipbi_ros.core.fast.integrator`, bit for bit
+        :meth:`integrate_reference`) for (K, n) float64 arrays when the fast path is
+        available and ``HIPBI_FAST`` does not say 0; other inputs take the reference.
+
         Returns:
             (q_next (K, n), qd_next (K, n), a_applied (K, n)).
         """
+        kernel = compiled_integrator()
+        if kernel is not None and self._reference_rules():
+            shape = np.shape(q)
+            if (len(shape) == 2 and shape[1] == self.dof and np.shape(qd) == shape
+                    and np.shape(a) == shape and isinstance(dt, (float, int))
+                    and not isinstance(dt, bool)):
+                q, qd, a = (np.ascontiguousarray(x, dtype=np.float64) for x in (q, qd, a))
+                lim = self._limit_arrays()
+                out = (np.empty(shape), np.empty(shape), np.empty(shape))
+                kernel(q, qd, a, float(dt), *lim, *out)
+                return out
+        return self.integrate_reference(q, qd, a, dt)
+
+    def _reference_rules(self) -> bool:
+        """Whether this class integrates by the base rules (the compiled port's): a
+        subclass that redefines them keeps its own code."""
+        cls = type(self)
+        return (cls.clip_acceleration is RobotModel.clip_acceleration
+                and cls.integrate_reference is RobotModel.integrate_reference)
+
+    def _limit_arrays(self) -> tuple:
+        """``(a_max, v_max, q_min, q_max)`` as float64 C arrays, converted once while the
+        attributes keep their objects (the compiled kernel's argument check then sees the
+        same arrays on every call)."""
+        src = (self.a_max, self.v_max, self.q_min, self.q_max)
+        cached = getattr(self, "_limit_cache", None)
+        if cached is None or any(x is not y for x, y in zip(cached[0], src)):
+            cached = (src, tuple(np.ascontiguousarray(x, dtype=np.float64) for x in src))
+            self._limit_cache = cached
+        return cached[1]
+
+    def integrate_reference(self, q, qd, a, dt: float):
+        """:meth:`integrate` in numpy (the reference of the compiled port)."""
         a = self.clip_acceleration(a)
         qd_n = np.minimum(np.maximum(qd + dt * a, -self.v_max), self.v_max)
         q_n = q + dt * qd_n
