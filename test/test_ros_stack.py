@@ -70,6 +70,7 @@ def test_seeded_episode_over_dds_reaches_goal_and_bag_reads_back(tmp_path, scena
     # Independent read-back with rosbags.
     ts = get_typestore(Stores.ROS2_JAZZY)
     times, log_times, counts, betas, events, names = {}, {}, {}, [], [], None
+    controller_diag = {}
     with open(os.path.join(s["bag"], "metadata.yaml")) as f:
         meta = yaml.safe_load(f)["rosbag2_bagfile_information"]
     assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
@@ -89,6 +90,10 @@ def test_seeded_episode_over_dds_reaches_goal_and_bag_reads_back(tmp_path, scena
             elif c.topic == "/sim/events":
                 ev = json.loads(ts.deserialize_cdr(raw, c.msgtype).data)
                 events.append((ev["event"], ev["stamp"] / 1e9, ev, t / 1e9))
+            elif c.topic == "/diagnostics":
+                for st in ts.deserialize_cdr(raw, c.msgtype).status:
+                    if st.name == "hipbi_ros: controller":
+                        controller_diag = {kv.key: kv.value for kv in st.values}
     for topic, typ in EXPECTED_TYPES.items():
         assert types.get(topic) == typ, (topic, types.get(topic))
         assert counts.get(topic, 0) > 0, topic
@@ -108,6 +113,9 @@ def test_seeded_episode_over_dds_reaches_goal_and_bag_reads_back(tmp_path, scena
     n_cmd, n_ref = (sum(l0 <= x <= l1 for x in log_times[t])
                     for t in ("/hipbi/command", "/hipbi/reference"))
     assert abs(n_cmd - n_ref) <= max(5, 0.02 * n_ref), (n_cmd, n_ref)
+    # The NORMAL ticks went through the fused compiled call (the compiled path serves).
+    assert 0 < int(controller_diag["ticks_fused"]) <= int(controller_diag["ticks"]), \
+        controller_diag
     beta = np.array(betas)
     assert names and len(names) == beta.shape[1] == (8 if panda else 5)
     assert np.all(np.isfinite(beta)) and np.all(beta >= 0)

@@ -186,3 +186,46 @@ def test_the_ahead_of_time_tick_is_the_one_in_use_when_built(setup):
               policy.ridge, sup.limiter.kernel_constants, np.zeros(7), 1e-3)
     assert path._fused is aot.tick_kernel("panda_tick")
     assert path._fused._jit is None  # every call matched the compiled signature
+
+
+@pytest.mark.parametrize("name", ["maze", "box"])
+def test_the_point_mass_fused_tick_equals_the_python_sequence(name):
+    """The planar worlds' policies (curl experts included) through planar_tick."""
+    from hipbi_ros import scenario as scen
+
+    s = scen.build(scen.scenario_params(name))
+    policy, model = s.policy, s.policy.model
+    path = policy.fast_path()
+    assert path is not None and hasattr(path, "tick"), policy.fast_reason
+    rng = np.random.default_rng(3)
+    E = policy.num_experts
+    for episode in range(4):
+        sup_ref, sup_new = (Supervisor(Limits.of_model(model), SafetyConfig(planner_period=10.0),
+                                       np.full(E, 1.0 / E)) for _ in range(2))
+        q = rng.uniform(10.0, 90.0, (1, 2))
+        qd = rng.normal(0.0, 2.0, (1, 2))
+        M = int(rng.integers(0, 8))
+        ctx = Context(rng.uniform(10.0, 90.0, 2), goal_velocity=rng.normal(0, 0.3, 2),
+                      spheres=Spheres(q + rng.normal(0, 15.0, (M, 2)), rng.uniform(2, 8, M),
+                                      rng.normal(0, 0.5, (M, 2))),
+                      boxes=Boxes(q + rng.normal(0, 15.0, (1, 2)), np.full((1, 2), 6.0),
+                                  rng.normal(0, 0.5, (1, 2))))
+        for k in range(120):
+            now = 1.0 + k
+            for sup in (sup_ref, sup_new):
+                sup.state(now)
+                sup.obstacles(now)
+            if k % 20 == 0:
+                beta = rng.dirichlet(np.full(E, 0.5))
+                sup_ref.temperatures(beta, now)
+                sup_new.temperatures(beta, now)
+            age = float(rng.uniform(0.0, 0.9))
+            d_ref, i_ref, d_new = both(model, policy, sup_ref, sup_new, q, qd, ctx, age, 1.0,
+                                       now)
+            assert d_new.integrated is not None, (episode, k)
+            assert same_bits(d_new.a, d_ref.a), (episode, k)
+            for x, y in zip(d_new.integrated, i_ref):
+                assert same_bits(x, y), (episode, k)
+            q, qd, a = i_ref
+            sup_ref.applied(a[0])
+            sup_new.applied(d_new.integrated[2][0])

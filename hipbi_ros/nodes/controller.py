@@ -112,6 +112,7 @@ class Controller(Node):
         self.create_timer(p["diagnostics.period"], self.diagnostics_callback)
         self.ref = None  # (q (1, n), qd (1, n)) in model units
         self.ref_state_count = -1
+        self.fused_ticks = 0  # ticks served by the fused compiled call (_fused_tick)
         self.loop = DeadlineLoop(p["controller.rate"], self.tick, "controller", log_errors(self),
                                  alive=self.context.ok)
         if p["controller.tick_on_state"]:
@@ -215,6 +216,7 @@ class Controller(Node):
         d = sup.step(now, q[0], qd[0], dt, policy, self._fused_tick(q, qd, ros_now, dt))
         if d.integrated is not None:
             q_n, qd_n, a = d.integrated
+            self.fused_ticks += 1
         else:
             q_n, qd_n, a = self.model.integrate(q, qd, d.a[None], dt)
         sup.applied(a[0])
@@ -318,6 +320,7 @@ class Controller(Node):
             "ticks": self.meter.count,
             "overruns": self.loop.overruns,
             "ticks_on_state": self.loop.kicks,
+            "ticks_fused": self.fused_ticks,
             "compute_ms_mean": self.meter.mean_ms(),
             "compute_ms_max": self.meter.max_ms(),
             "state_to_command_ms_mean": self.latency.mean_ms(),

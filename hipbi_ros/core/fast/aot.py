@@ -4,8 +4,8 @@ controller process loads neither numba nor LLVM.
 A controller calls three kernels per tick: :func:`~hipbi_ros.core.fast.fused.panda_step`
 (the Panda's blended action) or :func:`~hipbi_ros.core.fast.planar_experts.planar_step` (the
 point mass's), :func:`~hipbi_ros.core.fast.limiter.limit_into` (the command limiter) and
-:func:`~hipbi_ros.core.fast.integrator.integrate_into` (the model's integration step); the
-Panda's NORMAL ticks run all of them in one call, :func:`~hipbi_ros.core.fast.tick.panda_tick`.
+:func:`~hipbi_ros.core.fast.integrator.integrate_into` (the model's integration step); a
+NORMAL tick runs them in one call (:mod:`~hipbi_ros.core.fast.tick`).
 Loading them through numba costs the process numba itself and LLVM's code generator (about
 110 MB resident, see the README's Speed section). :func:`build` compiles the same functions,
 with the argument types the runtime uses (those of :func:`hipbi_ros.core.fast.warm_up`),
@@ -55,6 +55,7 @@ EXPORTS = (
     ("panda_step", "hipbi_ros.core.fast.fused", "panda_step"),
     ("panda_tick", "hipbi_ros.core.fast.tick", "panda_tick"),
     ("planar_step", "hipbi_ros.core.fast.planar_experts", "planar_step"),
+    ("planar_tick", "hipbi_ros.core.fast.tick", "planar_tick"),
     ("limit_into", "hipbi_ros.core.fast.limiter", "limit_into"),
     ("integrate_into", "hipbi_ros.core.fast.integrator", "integrate_into"),
 )

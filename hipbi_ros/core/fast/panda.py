@@ -129,6 +129,16 @@ def _f64(x) -> np.ndarray:
     return a if a.flags.writeable else a.copy()
 
 
+def model_limits(model) -> tuple:
+    """``(a_max, v_max, q_min, q_max)`` of ``model`` as float64 C arrays, read now, as its
+    ``integrate`` reads them (:meth:`RobotModel._limit_arrays
+    <hipbi_ros.core.models.base.RobotModel._limit_arrays>`: the same objects while the
+    attributes are)."""
+    if hasattr(model, "_limit_arrays"):
+        return model._limit_arrays()
+    return tuple(_f64(x) for x in (model.a_max, model.v_max, model.q_min, model.q_max))
+
+
 def model_constants(model) -> ModelConstants:
     """The constants of a :class:`PandaModel` (raises :class:`Unsupported` otherwise)."""
     from hipbi_ros.core.models.panda import PandaModel
@@ -447,11 +457,10 @@ class PandaFastPath:
             self._tick_args = (c.w_a, c.w_b, c.w_c, c.w_t, c.axis, c.parents, c.support,
                                c.point_joint, c.point_offset, c.radii, c.anchor, c.reach,
                                t.kinds, t.fpar, t.vpar, t.span, t.idx)
-            self._a_max = _f64(self.model.a_max)
             self._tick = tick_kernel("panda_step")  # ahead-of-time compiled when built
         with self._tick_lock:
-            self._tick(q, qd, *self._tick_args, *arrs, beta, float(ridge), self._a_max, False,
-                       *work)
+            self._tick(q, qd, *self._tick_args, *arrs, beta, float(ridge),
+                       model_limits(self.model)[0], False, *work)
             a, status, A_sum, b_sum = work[6].copy(), work[8], work[9], work[10]
             if status.any():  # a zero pivot: numpy's own solve (its least-squares fallback)
                 bad = np.flatnonzero(status)
@@ -490,9 +499,7 @@ class PandaFastPath:
             work = (pts, pv, jac, acc, np.empty((1, E, 7, 7)), np.empty((1, E, 7)),
                     np.empty((1, 7)), np.zeros(1), np.zeros(1, dtype=np.int64),
                     np.empty((1, 7, 7)), np.empty((1, 7)))
-            m = self.model
             self._buffers["fused"] = work
-            self._fused_limits = tuple(_f64(x) for x in (m.a_max, m.v_max, m.q_min, m.q_max))
         if self._tick_args is None:
             self.action(q, qd, ctx, beta[None], ridge)  # packs the constants, loads the kernel
         if self._fused is None:
@@ -500,7 +507,7 @@ class PandaFastPath:
         out = (np.empty(7), np.empty((1, 7)), np.empty((1, 7)), np.empty((1, 7)))
         with self._tick_lock:
             self._fused(q, qd, *self._tick_args, *arrs[:9], float(arrs[9]), float(age),
-                        beta[None], float(ridge), *self._fused_limits, a_prev, float(dt),
+                        beta[None], float(ridge), *model_limits(self.model), a_prev, float(dt),
                         *limiter, *work, *out)
             if work[8][0] != 0:
                 return None

@@ -19,6 +19,7 @@ attribute is assigned.
 from __future__ import annotations
 
 import numbers
+import threading
 from typing import NamedTuple, Optional
 
 import numpy as np
@@ -146,6 +147,9 @@ class PlanarFastPath:
         self.expert_ids = [id(e) for e in experts]
         self._consts: dict = {}
         self._step = None  # the tick kernel, looked up at the first step()
+        self._fused = None  # the fused tick's kernel, at the first tick()
+        self._ctx_cache = None
+        self._lock = threading.Lock()  # the fused tick's work arrays: one caller at a time
 
     @property
     def radii(self) -> np.ndarray:
@@ -231,6 +235,46 @@ class PlanarFastPath:
             a[bad] = self.model.clip_acceleration(solve_spd(A_sum[bad], b_sum[bad], ridge))
         kin = Kinematics(q[:, None, :], qd[:, None, :], J, zero, q, qd, self.model._radii)
         return a, (logdet if want_logdet else None), kin, Pullback(A, b)
+
+    def tick(self, q, qd, ctx, age: float, beta, ridge: float, limiter: tuple, a_prev,
+             dt: float) -> Optional[tuple]:
+        """:meth:`PandaFastPath.tick <hipbi_ros.core.fast.panda.PandaFastPath.tick>` of the
+        point mass (:func:`~hipbi_ros.core.fast.tick.planar_tick`): ``ctx.predict(age)``,
+        the blended action, the command limiter and the integration step in one call;
+        ``(a_limited (2,), q_next, qd_next, a_applied (1, 2))`` or None (the Python
+        sequence serves the tick)."""
+        cached = self._ctx_cache
+        if cached is not None and cached[0] is ctx:
+            arrs = cached[1]
+        else:
+            arrs = planar_context(ctx)
+            self._ctx_cache = (ctx, arrs)
+        model = self._model_arrays()
+        if arrs is None or model is None:
+            return None
+        t = self.table
+        E = t.kinds.shape[0]
+        q, qd, beta, a_prev = _f64(q), _f64(qd), _f64(beta), _f64(a_prev)
+        if (q.shape != (1, _D) or qd.shape != (1, _D) or a_prev.shape != (_D,)
+                or beta.shape != (E,) or len(limiter) != 7):
+            return None
+        work = self._consts.get("fused")
+        if work is None:
+            work = (np.empty((1, E, _D, _D)), np.empty((1, E, _D)), np.empty((1, _D)),
+                    np.zeros(1), np.zeros(1, dtype=np.int64), np.empty((1, _D, _D)),
+                    np.empty((1, _D)))
+            self._consts["fused"] = work
+        if self._fused is None:
+            self._fused = tick_kernel("planar_tick")  # ahead-of-time compiled when built
+        jac, acc, _, _ = self._constants(1)
+        out = (np.empty(_D), np.empty((1, _D)), np.empty((1, _D)), np.empty((1, _D)))
+        with self._lock:
+            self._fused(t.kinds, t.fpar, t.vpar, t.span, t.idx, jac, acc, model[0], *arrs,
+                        float(age), q, qd, beta[None], float(ridge), *model[1:], a_prev,
+                        float(dt), *limiter, *work, *out)
+            if work[4][0] != 0:
+                return None
+        return out
 
     # ------------------------------------------------------------------ compiled rollout
     def rollout_world(self, fc) -> Optional[PlanarRolloutWorld]:
@@ -382,11 +426,15 @@ def warm_up_planar_kernels(rollout: bool = True, tick_only: bool = False) -> Non
                   boxes=Boxes(np.ones((1, 2)), np.ones((1, 2)), np.zeros((1, 2))))
     q, qd = np.full((1, 2), 0.1), np.full((1, 2), 0.2)
     beta = np.full((1, 5), 0.2)
+    one = np.ones(_D)
+    limiter = (-one, one, one, one, 10.0 * one, one, one)
     if tick_only:
         path.step(q, qd, ctx, beta, 1e-6, True)
+        path.tick(q, qd, ctx, 0.5, beta[0], 1e-6, limiter, 0.0 * one, 1.0)
         return
     path.pullbacks_at(path.kinematics(q, qd), ctx)
     path.step(q, qd, ctx, beta, 1e-6, True)
+    path.tick(q, qd, ctx, 0.5, beta[0], 1e-6, limiter, 0.0 * one, 1.0)
     if not rollout:
         return
     fc = forecast(ctx, 2, 1.0, 2)
