@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from hipbi_ros.nodes.timing import DeadlineLoop
+from hipbi_ros.nodes.timing import DeadlineLoop, Soon
 
 PERIOD = 0.05
 
@@ -186,3 +186,39 @@ def test_a_long_inline_tick_is_not_followed_by_a_loop_tick():
             f"the loop added {len(own)} ticks to 20 states ({late} of them late)")
     finally:
         loop.stop()
+
+
+def test_soon_runs_off_the_caller_coalesces_and_survives_an_error():
+    runs, errors = [], []
+    gate = threading.Event()
+
+    def report():
+        runs.append(threading.current_thread().name)
+        gate.wait(1.0)  # a slow report: the requests meanwhile become one more run
+        if len(runs) == 1:
+            raise RuntimeError("first report fails")
+
+    s = Soon(report, "reporter", errors.append)
+    s.request()
+    deadline = time.monotonic() + 2.0
+    while not runs and time.monotonic() < deadline:  # the first report is running
+        time.sleep(0.001)
+    t0 = time.perf_counter()
+    for _ in range(50):
+        s.request()
+    assert time.perf_counter() - t0 < 0.05  # the caller never waits for the report
+    time.sleep(0.05)
+    gate.set()
+    deadline = time.monotonic() + 2.0
+    while s.runs < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.05)
+    assert s.runs == 2 and runs == ["reporter", "reporter"]  # 50 requests, two runs
+    assert len(errors) == 1 and "first report fails" in str(errors[0])
+    s.request()
+    deadline = time.monotonic() + 2.0
+    while s.runs < 3 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert s.runs == 3  # the error did not end the thread
+    s.stop()
+    assert not s._thread.is_alive()

@@ -67,7 +67,8 @@ from hipbi_ros.nodes.lifecycle import (
     warm_up_policy,
 )
 from hipbi_ros.nodes.params import ScenarioParameters, floor_height, safety_config, time_scale
-from hipbi_ros.nodes.timing import DeadlineLoop, Meter, age_ms, diagnostic_array, log_errors
+from hipbi_ros.nodes.timing import (DeadlineLoop, Meter, Soon, age_ms, diagnostic_array,
+                                    log_errors)
 from hipbi_ros.nodes.wire import CommandWire, ReferenceWire, WireError, command_msg
 
 LEVEL = {Mode.NORMAL: DiagnosticStatus.OK, Mode.DEGRADED: DiagnosticStatus.WARN,
@@ -110,6 +111,11 @@ class Controller(Node):
         self.diag_pub = self.create_publisher(
             DiagnosticArray, topics.DIAGNOSTICS, qos.DIAG_PUB)
         self.create_timer(p["diagnostics.period"], self.diagnostics_callback)
+        # A mode change is reported at once, but from a thread of its own: building and
+        # publishing the report costs ~0.5 ms, which the tick (the state's thread) must not
+        # wait for, least of all when the mode flaps under load.
+        self.diagnostics_soon = Soon(self.diagnostics_callback, "controller_diagnostics",
+                                     log_errors(self, "diagnostics"))
         self.ref = None  # (q (1, n), qd (1, n)) in model units
         self.ref_state_count = -1
         self.fused_ticks = 0  # ticks served by the fused compiled call (_fused_tick)
@@ -233,7 +239,7 @@ class Controller(Node):
                 self.get_logger().info("mode: normal", throttle_duration_sec=1.0)
             else:
                 self.get_logger().warning(f"mode: {d.mode.value}", throttle_duration_sec=1.0)
-            self.diagnostics_callback()
+            self.diagnostics_soon.request()
         if fresh and state_stamp:
             self.latency.tick((ros_now - state_stamp) / 1e9)
         self.meter.tick(time.perf_counter() - t0)
@@ -344,6 +350,8 @@ class Controller(Node):
             self.input.stop()
         if hasattr(self, "loop"):
             self.loop.stop()
+        if hasattr(self, "diagnostics_soon"):
+            self.diagnostics_soon.stop()
         super().destroy_node()
 
 

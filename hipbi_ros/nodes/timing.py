@@ -197,6 +197,49 @@ class DeadlineLoop:
                 return now
 
 
+class Soon:
+    """Runs ``callback`` on a thread of its own soon after :meth:`request` (requests made
+    while it runs are coalesced into one more run): work a loop must not wait for, e.g. a
+    report that costs more than a tick. Works beside any executor (rclpy's EventsExecutor
+    has no guard conditions).
+
+    Args:
+        callback: what to run (no arguments).
+        name: the thread's name.
+        on_error: called with the exception when ``callback`` raises (the thread goes on).
+    """
+
+    def __init__(self, callback: Callable[[], None], name: str,
+                 on_error: Callable[[BaseException], None]):
+        self.callback, self.on_error = callback, on_error
+        self.runs = 0
+        self._wanted = threading.Event()
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def request(self) -> None:
+        self._wanted.set()
+
+    def stop(self, timeout: float = 1.0) -> None:
+        self._stop = True
+        self._wanted.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout)
+
+    def _run(self) -> None:
+        while True:
+            self._wanted.wait()
+            if self._stop:
+                return
+            self._wanted.clear()
+            try:
+                self.callback()
+            except Exception as e:  # noqa: BLE001 - reported, and the next request runs
+                self.on_error(e)
+            self.runs += 1
+
+
 class Meter:
     """Achieved rate [Hz] and durations [ms] over the last ``window`` events."""
 
