@@ -72,6 +72,8 @@ def test_quick_ros_run_measures_latency_loop_rate_and_node_memory(tmp_path):
         assert gap["max"] >= loop["period_ms"]["median"] and 0 <= gap["at_s"] <= ros["duration_s"]
         assert all(_is_number(v) for v in ros["peak_rss_mb"].values())
         assert r["peak_memory_mb"][f"nodes_{name}"] == ros["peak_rss_mb"]
+        diag = ros["controller_diagnostics"]  # its NORMAL ticks went through the fused call
+        assert 0 < int(diag["ticks_fused"]) <= int(diag["ticks"]), (name, diag)
     assert STAT <= set(r["ros_latency_ms"])
 
 

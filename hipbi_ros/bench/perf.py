@@ -753,7 +753,7 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
     if diag:
         out["controller_diagnostics"] = {k: diag.get(k) for k in (
             "rate_hz", "overruns", "compute_ms_mean", "compute_ms_max",
-            "state_to_command_ms_mean", "state_to_command_ms_p99")}
+            "state_to_command_ms_mean", "state_to_command_ms_p99", "ticks", "ticks_fused")}
     pdiag = diags.get("hipbi_ros: planner")
     if pdiag:
         out["planner_diagnostics"] = {k: pdiag.get(k) for k in (
