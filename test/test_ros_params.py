@@ -70,6 +70,30 @@ def test_live_set_parameters_refuses_bad_values_with_a_reason_and_applies_good_o
         node.destroy_node()
 
 
+@pytest.mark.parametrize("node_class", ["controller", "planner"])
+def test_a_live_floor_height_reaches_the_nodes_world(ros, node_class):
+    """world.floor_height set at run time is the floor the experts see from then on (it
+    was accepted and then ignored: the inputs kept the start value)."""
+    import importlib
+
+    from hipbi_ros.nodes import conversions as conv
+
+    ros("scenario:=panda_dynamic")
+    module = importlib.import_module(f"hipbi_ros.nodes.{node_class}")
+    node = getattr(module, node_class.capitalize())()
+    try:
+        now = node.get_clock().now().nanoseconds
+        node.inputs.goal_callback(conv.cloud_msg(conv.GOAL_FIELDS, [[0.5, 0.0, 0.4, 0, 0, 0]],
+                                                 now))
+        assert node.inputs.context(now).floor_height == 0.0
+        (res,) = node.set_parameters([Parameter("world.floor_height", value=0.12)])
+        assert res.successful, res.reason
+        assert node.inputs.context(now).floor_height == pytest.approx(0.12)
+        assert node.inputs.context_at(now)[0].floor_height == pytest.approx(0.12)
+    finally:
+        node.destroy_node()
+
+
 def test_temperatures_message_is_self_describing_and_round_trips():
     names = ["goal", "spheres", "damping"]
     msg = conv.temperatures_msg(names, [0.5, 0.3, 0.2], [[5.0, 3.0, 2.0]], 123)

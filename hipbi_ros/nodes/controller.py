@@ -161,6 +161,7 @@ class Controller(Node):
                 self.inputs.time_scale = self.ts
                 self.inputs.limits = self.limits
                 self.inputs.config = self.safety
+                self.inputs.floor_height = floor_height(self.params.values)
                 self.inputs.on_state = (self.loop.tick_inline
                                         if self.params["controller.tick_on_state"] else None)
 

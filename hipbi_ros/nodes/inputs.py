@@ -205,8 +205,10 @@ class WorldInputs:
     def context_at(self, now_ns: int) -> tuple:
         """``(snapshot, age)``: the world in model units at the goal's stamp, and how far
         [model time] :meth:`context` predicts it for ``now_ns``. The snapshot is the same
-        object until a new goal, spheres or boxes message arrives."""
-        key = (id(self.goal), id(self.spheres), id(self.boxes), self.time_scale)
+        object until a new goal, spheres or boxes message arrives (or the time scale or the
+        floor height changes)."""
+        key = (id(self.goal), id(self.spheres), id(self.boxes), self.time_scale,
+               self.floor_height)
         if self._cache_key != key:  # rebuild only when a new snapshot arrived
             ctx = conv.world_context(self.goal, self.spheres, self.boxes, self.floor_height, 0.0)
             self._cache = conv.context_to_model(ctx, self.time_scale)

@@ -80,6 +80,8 @@ class Planner(Node):
             self.loop.set_rate(self.params["planner.rate"])
             self.inputs.time_scale = self.ts
             self.inputs.config = self.safety
+            self.inputs.limits = Limits.of_model(self.policy.model)
+            self.inputs.floor_height = floor_height(self.params.values)
 
     def cycle(self) -> None:
         self.input.poll()
