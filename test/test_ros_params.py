@@ -94,6 +94,40 @@ def test_a_live_floor_height_reaches_the_nodes_world(ros, node_class):
         node.destroy_node()
 
 
+def test_what_a_node_reads_only_at_start_is_refused_live_not_accepted_and_ignored(ros):
+    from hipbi_ros.nodes.controller import Controller
+    from hipbi_ros.nodes.planner import Planner
+
+    ros("scenario:=maze")
+    for cls, fixed in ((Controller, [Parameter("controller.command_topic", value="/other"),
+                                     Parameter("controller.executor", value="events"),
+                                     Parameter("diagnostics.period", value=0.5)]),
+                       (Planner, [Parameter("diagnostics.period", value=0.5)])):
+        node = cls()
+        try:
+            for p in fixed:
+                (res,) = node.set_parameters([p])
+                assert not res.successful and p.name in res.reason, (cls, p.name)
+                assert "restart" in res.reason
+                (res,) = node.set_parameters([Parameter(p.name, value=node.params[p.name])])
+                assert res.successful  # setting the value it has is no change
+        finally:
+            node.destroy_node()
+
+
+def test_the_bridge_applies_its_parameters_at_start_only(ros):
+    from sim_bridge.bridge_node import SimBridge
+
+    ros("scenario:=maze")
+    node = SimBridge()
+    try:
+        for p in (Parameter("sim.rate", value=20.0), Parameter("world.obstacles", value=3)):
+            (res,) = node.set_parameters([p])
+            assert not res.successful and "start only" in res.reason, res.reason
+    finally:
+        node.destroy_node()
+
+
 def test_temperatures_message_is_self_describing_and_round_trips():
     names = ["goal", "spheres", "damping"]
     msg = conv.temperatures_msg(names, [0.5, 0.3, 0.2], [[5.0, 3.0, 2.0]], 123)

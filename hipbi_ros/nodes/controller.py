@@ -81,7 +81,9 @@ class Controller(Node):
 
     def __init__(self):
         super().__init__("controller", automatically_declare_parameters_from_overrides=True)
-        self.params = ScenarioParameters(self, on_change=self.configure)
+        # Read once below (the input thread, the publisher, the timer): start-only.
+        self.params = ScenarioParameters(self, on_change=self.configure, start_only=(
+            "controller.executor", "controller.command_topic", "diagnostics.period"))
         pin_process(self, "controller.cpus")
         self.meter = Meter(2000)
         self.latency = Meter(500)

@@ -263,13 +263,19 @@ class ScenarioParameters:
     :attr:`values` holds the flat dict and :attr:`scenario` the built core objects;
     ``on_change(scenario)`` is called after an accepted live change.
 
+    A live change is refused ("cannot change at run time; restart") for the parameters of
+    :data:`START_ONLY` and of ``start_only`` (what the node reads once, at start), and for
+    every parameter of a node without ``on_change`` (it applies none): a change the node
+    would accept and then not apply is never accepted.
+
     Raises:
         ConfigError: at start, naming the offending parameter.
     """
 
-    def __init__(self, node, on_change: Optional[Callable] = None):
+    def __init__(self, node, on_change: Optional[Callable] = None, start_only=()):
         self.node = node
         self.on_change = on_change
+        self.start_only = frozenset(START_ONLY) | frozenset(start_only)
         if not node.has_parameter("scenario"):
             node.declare_parameter("scenario", "box", ParameterDescriptor(
                 description="scenario name: " + ", ".join(scen.SCENARIOS), read_only=True))
@@ -295,9 +301,13 @@ class ScenarioParameters:
     def set_parameters_callback(self, parameters) -> SetParametersResult:
         candidate = dict(self.values)
         for p in parameters:
-            if p.name in START_ONLY and plain(p.value) != self.values.get(p.name):
+            fixed = self.on_change is None or p.name in self.start_only
+            if fixed and plain(p.value) != self.values.get(p.name):
+                who = "" if self.on_change is not None else \
+                    f" ({self.node.get_name()} applies its parameters at start only)"
                 return SetParametersResult(
-                    successful=False, reason=f"{p.name}: cannot change at run time; restart")
+                    successful=False,
+                    reason=f"{p.name}: cannot change at run time{who}; restart")
             candidate[p.name] = plain(p.value)
         try:
             built = validate(candidate, self.known)

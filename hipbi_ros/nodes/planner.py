@@ -42,7 +42,8 @@ class Planner(Node):
 
     def __init__(self):
         super().__init__("planner", automatically_declare_parameters_from_overrides=True)
-        self.params = ScenarioParameters(self, on_change=self.configure)
+        self.params = ScenarioParameters(self, on_change=self.configure,
+                                         start_only=("diagnostics.period",))  # its timer
         pin_process(self, "planner.cpus")
         self.meter = Meter(200)
         self.last_cost = float("nan")
