@@ -363,6 +363,7 @@ class PandaFastPath:
         self.num_points = self.consts.radii.shape[0]
         self._buffers: dict = {}
         self._tick_args = None
+        self._tick = None
         self._tick_lock = threading.Lock()  # the tick's work arrays: one caller at a time
         self._fused = None
         self._ctx_cache = None
@@ -452,14 +453,10 @@ class PandaFastPath:
                     np.empty((K, 7)), np.zeros(K), np.empty(K, dtype=np.int64),
                     np.empty((K, 7, 7)), np.empty((K, 7)))
             self._buffers[("tick", K)] = work
-        if self._tick_args is None:
-            c, t = self.consts, self.table
-            self._tick_args = (c.w_a, c.w_b, c.w_c, c.w_t, c.axis, c.parents, c.support,
-                               c.point_joint, c.point_offset, c.radii, c.anchor, c.reach,
-                               t.kinds, t.fpar, t.vpar, t.span, t.idx)
+        if self._tick is None:
             self._tick = tick_kernel("panda_step")  # ahead-of-time compiled when built
         with self._tick_lock:
-            self._tick(q, qd, *self._tick_args, *arrs, beta, float(ridge),
+            self._tick(q, qd, *self._constants(), *arrs, beta, float(ridge),
                        model_limits(self.model)[0], False, *work)
             a, status, A_sum, b_sum = work[6].copy(), work[8], work[9], work[10]
             if status.any():  # a zero pivot: numpy's own solve (its least-squares fallback)
@@ -500,18 +497,26 @@ class PandaFastPath:
                     np.empty((1, 7)), np.zeros(1), np.zeros(1, dtype=np.int64),
                     np.empty((1, 7, 7)), np.empty((1, 7)))
             self._buffers["fused"] = work
-        if self._tick_args is None:
-            self.action(q, qd, ctx, beta[None], ridge)  # packs the constants, loads the kernel
         if self._fused is None:
-            self._fused = tick_kernel("panda_tick")
+            self._fused = tick_kernel("panda_tick")  # ahead-of-time compiled when built
         out = (np.empty(7), np.empty((1, 7)), np.empty((1, 7)), np.empty((1, 7)))
         with self._tick_lock:
-            self._fused(q, qd, *self._tick_args, *arrs[:9], float(arrs[9]), float(age),
+            self._fused(q, qd, *self._constants(), *arrs[:9], float(arrs[9]), float(age),
                         beta[None], float(ridge), *model_limits(self.model), a_prev, float(dt),
                         *limiter, *work, *out)
             if work[8][0] != 0:
                 return None
         return out
+
+    def _constants(self) -> tuple:
+        """The model constants and expert table as the tick kernels take them, packed once
+        (the same objects on every tick: the ahead-of-time argument check sees them once)."""
+        if self._tick_args is None:
+            c, t = self.consts, self.table
+            self._tick_args = (c.w_a, c.w_b, c.w_c, c.w_t, c.axis, c.parents, c.support,
+                               c.point_joint, c.point_offset, c.radii, c.anchor, c.reach,
+                               t.kinds, t.fpar, t.vpar, t.span, t.idx)
+        return self._tick_args
 
     def _ctx_arrays(self, ctx):
         """:func:`context_arrays` of ``ctx``, kept while the same context object comes back
@@ -696,6 +701,7 @@ def _tiny_path() -> PandaFastPath:
     path.expert_ids = []
     path._buffers = {}
     path._tick_args = None
+    path._tick = None
     path._tick_lock = threading.Lock()
     path._fused = None
     path._ctx_cache = None
