@@ -6,13 +6,15 @@ A controller tick in NORMAL (or DEGRADED) mode is, in Python (:meth:`Supervisor.
 1. the world predicted to the tick's time (:meth:`Context.predict
    <hipbi_ros.core.types.Context.predict>`: ``x + dt v`` for the goal, spheres and boxes);
 2. the blended, clipped action (:meth:`PandaFastPath.action
-   <hipbi_ros.core.fast.panda.PandaFastPath.action>`: :func:`~hipbi_ros.core.fast.fused.panda_step`);
+   <hipbi_ros.core.fast.panda.PandaFastPath.action>`:
+   :func:`~hipbi_ros.core.fast.fused.panda_step`);
 3. the command limiter (:func:`~hipbi_ros.core.fast.limiter.limit_into`);
 4. one integration step (:func:`~hipbi_ros.core.fast.integrator.integrate_into`).
 
-:func:`panda_tick` runs the four kernels in that order on the same values (:func:`planar_tick`
-the point mass's, with :func:`~hipbi_ros.core.fast.planar_experts.planar_step`), so their results are
-those of the Python sequence to the bit (``test/test_tick_fused.py``); the ~100 small-array
+:func:`panda_tick` runs the four kernels in that order on the same values
+(:func:`planar_tick` the point mass's, with the pull-backs and blend of
+:func:`~hipbi_ros.core.fast.planar_experts.planar_step`), so their results are those of
+the Python sequence to the bit (``test/test_tick_fused.py``); the ~100 small-array
 calls of the Python glue between them (about half of a tick's CPU in the node) are not made.
 Whatever the Python sequence would treat as an error is not computed here but flagged in
 ``status[0]``, and the caller runs the Python sequence for that tick:
