@@ -170,6 +170,7 @@ def test_a_fused_callable_that_raises_hands_the_tick_to_the_policy(setup):
 
     d = sup.step(1.0, np.zeros(7), np.zeros(7), 1e-3, lambda b: np.ones(7), boom)
     assert d.integrated is None and d.reason == "" and np.all(np.isfinite(d.a))
+    assert sup.fused_errors == 1 and sup.last_fused_error == "RuntimeError: fused"
 
 
 def test_the_ahead_of_time_tick_is_the_one_in_use_when_built(setup):

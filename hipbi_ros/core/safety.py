@@ -483,6 +483,7 @@ class Supervisor:
         self.fallback = TemperatureFallback(self.fallback_weights, self.config)
         self.limiter = CommandLimiter(self.limits, self.config.margin)
         self.a_prev = np.zeros_like(self.limits.a_max, dtype=float)
+        self.fused_errors, self.last_fused_error = 0, ""  # a fused tick that raised
         self.stopping = False
         self.current: Optional[Mode] = None
         self.since: Optional[float] = None
@@ -545,8 +546,10 @@ class Supervisor:
             if fused is not None:
                 try:
                     out = fused(beta, self.a_prev)
-                except Exception:  # noqa: BLE001 - the policy's own path decides then
+                except Exception as e:  # noqa: BLE001 - the policy's own path decides then
                     out = None
+                    self.fused_errors += 1  # counted and kept: a bug, not a brake
+                    self.last_fused_error = f"{type(e).__name__}: {e}"[:160]
             if out is not None:
                 self.a_prev = out[0]
                 return Decision(mode, out[0], beta, "", changed, out[1:])

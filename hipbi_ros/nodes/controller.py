@@ -121,6 +121,7 @@ class Controller(Node):
         self.ref = None  # (q (1, n), qd (1, n)) in model units
         self.ref_state_count = -1
         self.fused_ticks = 0  # ticks served by the fused compiled call (_fused_tick)
+        self.fused_errors_seen = 0
         self.loop = DeadlineLoop(p["controller.rate"], self.tick, "controller", log_errors(self),
                                  alive=self.context.ok)
         if p["controller.tick_on_state"]:
@@ -157,6 +158,7 @@ class Controller(Node):
                         len(self.policy.names),):
                     new.temperatures(old.fallback.last, old.fallback.last_stamp)
                 new.entered, new.replaced, new.a_prev = old.entered, old.replaced, old.a_prev
+                new.fused_errors = old.fused_errors
                 new.stopping = old.stopping
             if hasattr(self, "loop"):
                 self.loop.set_rate(self.params["controller.rate"])
@@ -233,6 +235,11 @@ class Controller(Node):
         self.publish(q_n[0], qd_n[0], a[0], ros_now)
         if d.reason:
             self.get_logger().error(f"{d.reason}: braking", throttle_duration_sec=2.0)
+        if sup.fused_errors != self.fused_errors_seen:  # served by the policy path instead
+            self.fused_errors_seen = sup.fused_errors
+            self.get_logger().error(f"fused tick failed ({sup.last_fused_error}); the "
+                                    "policy's own path served the tick",
+                                    throttle_duration_sec=2.0)
         if d.changed:
             # rclpy: one severity per call site. Braking / stopping always logged; the
             # planner-driven changes throttled (a planner slower than planner.rate flaps).
@@ -330,6 +337,7 @@ class Controller(Node):
             "overruns": self.loop.overruns,
             "ticks_on_state": self.loop.kicks,
             "ticks_fused": self.fused_ticks,
+            "fused_errors": sup.fused_errors,
             "compute_ms_mean": self.meter.mean_ms(),
             "compute_ms_max": self.meter.max_ms(),
             "state_to_command_ms_mean": self.latency.mean_ms(),

@@ -70,6 +70,7 @@ def panda_tick(q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joint, p
     if status[0] != 0:
         return
     goal_w, sph_w, box_w = predicted(goal, goal_vel, sph_c, sph_v, box_c, box_v, age)
+    # panda_step's body (not panda_step itself: its one exported signature stays).
     panda_step_ws(q, qd, w_a, w_b, w_c, w_t, axis, parents, support, point_joint, point_offset,
                   radii, anchor, reach, kinds, fpar, vpar, span, idx, goal_w, goal_vel, sph_w,
                   sph_r, sph_v, box_w, box_h, box_v, has_floor, floor_h, beta, ridge, a_max,
