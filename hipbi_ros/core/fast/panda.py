@@ -129,6 +129,18 @@ def _f64(x) -> np.ndarray:
     return a if a.flags.writeable else a.copy()
 
 
+def snapshot_arrays(owner, ctx, pack):
+    """``pack(ctx)``, kept in ``owner._ctx_cache`` while the same context object comes back
+    (a controller predicts one snapshot for many ticks; contexts are frozen and their arrays
+    never written in place by this package)."""
+    cached = owner._ctx_cache
+    if cached is not None and cached[0] is ctx:
+        return cached[1]
+    arrs = pack(ctx)
+    owner._ctx_cache = (ctx, arrs)
+    return arrs
+
+
 def model_limits(model) -> tuple:
     """``(a_max, v_max, q_min, q_max)`` of ``model`` as float64 C arrays, read now, as its
     ``integrate`` reads them (:meth:`RobotModel._limit_arrays
@@ -519,15 +531,8 @@ class PandaFastPath:
         return self._tick_args
 
     def _ctx_arrays(self, ctx):
-        """:func:`context_arrays` of ``ctx``, kept while the same context object comes back
-        (a controller predicts one snapshot for many ticks; contexts are frozen and their
-        arrays never written in place by this package)."""
-        cached = self._ctx_cache
-        if cached is not None and cached[0] is ctx:
-            return cached[1]
-        arrs = context_arrays(ctx)
-        self._ctx_cache = (ctx, arrs)
-        return arrs
+        """:func:`context_arrays` of ``ctx``, packed once per snapshot (:func:`snapshot_arrays`)."""
+        return snapshot_arrays(self, ctx, context_arrays)
 
     def buffers(self, N: int, H: int) -> RolloutBuffers:
         """Output arrays for N samples over H steps, allocated once per (N, H).

@@ -33,7 +33,8 @@ from hipbi_ros.core.experts.spheres import SphereAvoidance
 from hipbi_ros.core.experts.velocity_limits import VelocityLimits
 from hipbi_ros.core.fast import layout as kx
 from hipbi_ros.core.fast.aot import tick_kernel
-from hipbi_ros.core.fast.panda import ExpertTable, Unsupported, _f64, _indices, _scalar, _vector
+from hipbi_ros.core.fast.panda import (ExpertTable, Unsupported, _f64, _indices, _scalar,
+                                       _vector, snapshot_arrays)
 from hipbi_ros.core.models.point_mass import PointMass
 from hipbi_ros.core.types import Kinematics, Pullback
 
@@ -243,12 +244,7 @@ class PlanarFastPath:
         the blended action, the command limiter and the integration step in one call;
         ``(a_limited (2,), q_next, qd_next, a_applied (1, 2))`` or None (the Python
         sequence serves the tick)."""
-        cached = self._ctx_cache
-        if cached is not None and cached[0] is ctx:
-            arrs = cached[1]
-        else:
-            arrs = planar_context(ctx)
-            self._ctx_cache = (ctx, arrs)
+        arrs = snapshot_arrays(self, ctx, planar_context)
         model = self._model_arrays()
         if arrs is None or model is None:
             return None
