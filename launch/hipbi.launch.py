@@ -26,9 +26,13 @@ def _nodes(context):
     seed = int(LaunchConfiguration("seed").perform(context))
     common = [params_file, {"scenario": scenario, "seed": seed}]
     sim = LaunchConfiguration("sim")
+    record = LaunchConfiguration("record").perform(context).lower() in ("true", "1")
+    # When recording, the episode starts only once the recorder (with the controller and the
+    # planner) takes the joint states, so that the bag holds every state of the episode.
+    bridge = common + ([{"sim.min_state_subscribers": 3}] if record else [])
     nodes = [
         Node(package="hipbi_ros", executable="sim_bridge", name="sim_bridge",
-             parameters=common, output="screen", condition=IfCondition(sim)),
+             parameters=bridge, output="screen", condition=IfCondition(sim)),
         Node(package="hipbi_ros", executable="planner", name="planner",
              parameters=common, output="screen"),
         Node(package="hipbi_ros", executable="controller", name="controller",

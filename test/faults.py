@@ -148,12 +148,14 @@ class Stack:
         self.procs = {}
         self.codes = {}
         self.starts = {}
+        self.node_args = {}  # per node, arguments after the common ones
 
     def env(self, name: str) -> dict:
         return self.envs.get(name) or ros_env(self.domain)
 
     def start(self, name: str) -> subprocess.Popen:
-        args = ["-p", f"recorder.output:={self.bag}"] if name == "recorder" else self.args
+        args = (["-p", f"recorder.output:={self.bag}"] if name == "recorder" else self.args)
+        args = [*args, *self.node_args.get(name, ())]
         k = self.starts[name] = self.starts.get(name, 0) + 1
         log = open(os.path.join(self.out, "logs", f"{name}{'' if k == 1 else k}.log"), "w")
         # Like the bringup: the slow planner must not starve the fast loops on 2 cores.
@@ -200,8 +202,10 @@ class Stack:
 def launch(stack: "Stack", record: bool = True, timeout: float = 40.0) -> None:
     """Start the stack so the bag holds the whole episode: recorder, then planner and
     controller, then - once the recorder has joined their topics - the bridge (whose episode
-    starts with the first plan and reference)."""
+    starts with the first plan and reference and, when recording, once the recorder takes the
+    joint states too, like ``hipbi-demo``: the bag then holds every state of the episode)."""
     if record:
+        stack.node_args.setdefault("sim_bridge", ["-p", "sim.min_state_subscribers:=3"])
         stack.start("recorder")
         wait_for_node_log(stack, "recorder", "recording to", timeout)
     stack.start("planner")

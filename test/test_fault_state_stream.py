@@ -55,11 +55,11 @@ def test_stopped_state_stream_brings_the_arm_to_rest_within_limits_and_resumes(t
         F.launch(stack)
         probe.wait_event("start", 60)
         time.sleep(delay)  # moving by now
-        t_stop = time.monotonic()
+        t_stop, wall_stop = time.monotonic(), time.time()
         stack.send("sim_bridge", signal.SIGSTOP)
         t_brake = probe.wait_mode("braking", 5, after=t_stop)
         time.sleep(1.5)
-        t_cont = time.monotonic()
+        t_cont, wall_cont = time.monotonic(), time.time()
         stack.send("sim_bridge", signal.SIGCONT)
         t_back = probe.wait_mode("normal", 10, after=t_cont)
         done = probe.wait_event("done", 60)
@@ -85,6 +85,10 @@ def test_stopped_state_stream_brings_the_arm_to_rest_within_limits_and_resumes(t
     assert t_brake - t_stop < timeout + 0.35 and t_back - t_cont < 1.0, (
         t_brake - t_stop, t_back - t_cont)
     js = np.array([F.stamp_s(m) for _, m in bag["msgs"]["/joint_states"]])
+    # The bridge stamps with the system clock; the bag must hold the states from before the
+    # stop (the episode waits for the recorder to take them, F.launch).
+    assert js[0] < wall_stop - 0.5 * delay, ("first recorded state", js[0] - wall_stop)
+    assert js[-1] > wall_cont + 0.5, ("last recorded state", js[-1] - wall_cont)
     gap = int(np.argmax(np.diff(js)))
     t_last, t_fresh = js[gap], js[gap + 1]
     assert t_fresh - t_last > 1.0, "the stream really stopped"
