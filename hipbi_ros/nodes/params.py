@@ -49,7 +49,8 @@ NODE_PARAMETERS = {
     "sim.exit_on_done": NodeParameter(False, "the bridge exits when the episode ends."),
     "sim.min_state_subscribers": NodeParameter(
         0, "the episode clock also waits until /joint_states has at least this many "
-        "subscribers (hipbi-demo: 3, controller, planner and recorder, so that the bag holds "
+        "subscribers (hipbi-demo and hipbi.launch.py record:=true: 3, controller, planner and "
+        "recorder, so that the bag holds "
         "the whole episode).", 0, 1000),
     "sim.render_file": NodeParameter(
         "", "PNG written with a rendered frame when the episode ends ('' = none; Panda)."),
