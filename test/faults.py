@@ -36,9 +36,12 @@ NODES = {
     "planner": "hipbi_ros.nodes.planner",
     "controller": "hipbi_ros.nodes.controller",
 }
-# Small settings for a loaded 2-core machine (like test_ros_stack.py), /diagnostics at 10 Hz.
+# Small rates for a loaded 2-core machine (like test_ros_stack.py), /diagnostics at 10 Hz. The
+# planner keeps its scenario file's population (64 in the planar worlds): with 32 the box
+# world at these rates collided in 4 of 26 seeded runs without any fault, with 64 in 1 of 25,
+# each right after the box reversed at the end of its travel (test_fault_netns.py).
 RATES = ["controller.rate:=250.0", "planner.rate:=2.0", "sim.rate:=12.5",
-         "hipbi.icem.population:=32", "diagnostics.period:=0.1"]
+         "diagnostics.period:=0.1"]
 FUZZ_MARK = "fuzz"  # header.frame_id of every fuzzed message (to tell them apart in the bag)
 
 
@@ -91,6 +94,21 @@ class Probe:
     def controller_modes(self) -> list:
         """(t, mode) of every controller /diagnostics message."""
         return [(r["t"], r["values"].get("mode")) for r in self.diags("hipbi_ros: controller")]
+
+    def timeline(self, t0: float) -> str:
+        """The events and the controller's mode changes, in seconds from ``t0`` (for the
+        failure messages of the fault tests)."""
+        out, last = [], None
+        for r in self.snapshot():
+            if r["kind"] == "event":
+                extra = {k: r[k] for k in ("step", "clearance", "phase") if k in r}
+                out.append(f"{r['t'] - t0:+.2f} s {r['event']} {extra}")
+            elif r["kind"] == "diag" and r["name"] == "hipbi_ros: controller":
+                mode = r["values"].get("mode")
+                if mode != last:
+                    out.append(f"{r['t'] - t0:+.2f} s mode {mode}")
+                    last = mode
+        return "; ".join(out)
 
     def wait(self, pred: Callable[[], object], timeout: float, what: str):
         t_end = time.monotonic() + timeout

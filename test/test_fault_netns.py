@@ -9,6 +9,12 @@ temperatures (NORMAL), then the link is cut (``ip link set ... down``): the cont
 back (DEGRADED) and stays safe; the link is restored: the planner's temperatures are used
 again (NORMAL) and the episode reaches the goal without a collision.
 
+The maze (seed 3), as in ``test_fault_planner.py``: its fallback (the RMPflow weights) is a
+competent controller, so "no collision" tests the link fault's handling. The box world at these
+test rates collided in 4 of 26 seeded runs with no fault at all (population 32; 1 of 25 with
+the scenario's 64), each in the steps right after the box reversed at the end of its travel,
+which the planner's constant-velocity forecast does not foresee.
+
 Skipped, with the reason, where network namespaces cannot be made (not root, no
 CAP_NET_ADMIN, no iproute2).
 """
@@ -34,7 +40,7 @@ def test_remote_planner_over_a_veth_link_cut_and_restored(tmp_path):
     try:
         net.create()
         a, b = net.prefix(net.a), net.prefix(net.b)
-        stack = F.Stack(tmp_path, "box", 0, DOMAIN, F.RATES,
+        stack = F.Stack(tmp_path, "maze", 3, DOMAIN, F.RATES,
                         prefix={"planner": a, "controller": b, "sim_bridge": b},
                         env={n: env for n in ("planner", "controller", "sim_bridge")})
         probe = F.Probe(env, prefix=b)
@@ -57,6 +63,7 @@ def test_remote_planner_over_a_veth_link_cut_and_restored(tmp_path):
         if probe is not None:
             probe.close()
         net.close()
+    print("\nfrom the cut: " + probe.timeline(t_cut))  # shown with a failure
     assert all(alive.values()), alive
     assert done["success"] and done["safe"] and not probe.events("collision"), done
     assert all(c == 0 for c in codes.values()), codes

@@ -38,9 +38,9 @@ EXPECTED_TYPES = {
 # up to ~200 ms on a loaded machine at the planner's nice level).
 RATES = {"controller.rate": 250.0, "planner.rate": 1.0, "sim.rate": 12.5}
 PANDA_RATES = {"controller.rate": 200.0, "planner.rate": 4.0, "sim.rate": 100.0}
-# Half the paper's iCEM population: headroom for a cycle on a machine shared with other jobs
-# (the Panda scenario file already plans with 32).
-EXTRA = ["hipbi.icem.population:=32"]
+# Every scenario plans with its file's iCEM population (the Table I benchmark's, 64 in the
+# planar worlds: a cycle of ~15-30 ms here). With half of it, the box world at these rates
+# collided in 4 of 26 seeded stack runs (test_fault_netns.py).
 PANDA_JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
 STAMPED = {"/hipbi/reference": "controller.rate", "/hipbi/temperatures": "planner.rate",
            "/joint_states": "sim.rate"}
@@ -60,7 +60,7 @@ def test_seeded_episode_over_dds_reaches_goal_and_bag_reads_back(tmp_path, scena
     rates = PANDA_RATES if panda else RATES
     out = str(tmp_path / "run")
     s = run(scenario, seed, out, duration=90.0,
-            overrides=[f"{k}:={v}" for k, v in rates.items()] + ([] if panda else EXTRA))
+            overrides=[f"{k}:={v}" for k, v in rates.items()])
     assert s["finished"], s["stop_reason"]
     assert s["success"] and s["safe"] and s["collisions"] == 0, s
     assert all(c == 0 for c in s["exit_codes"].values()), s["exit_codes"]
