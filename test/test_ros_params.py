@@ -516,3 +516,24 @@ def test_the_inputs_ros_time_is_the_node_clocks(sim):
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def test_the_diagnostics_report_fused_ticks_among_the_counted_ticks(ros):
+    """The report runs beside the tick: a tick in progress may count as fused before the
+    meter counts it (seen once on CI: ticks_fused 6744 > ticks 6743)."""
+    from hipbi_ros.nodes.controller import Controller
+
+    ros("scenario:=maze")
+    node = Controller()
+    try:
+        sent = []
+        node.diag_pub.publish = sent.append
+        node.meter.count, node.fused_ticks = 6743, 6744  # the in-progress tick fused, uncounted
+        node.diagnostics_callback()
+        node.meter.count, node.fused_ticks = 6744, 6744
+        node.diagnostics_callback()
+        reports = [{kv.key: kv.value for kv in m.status[0].values} for m in sent]
+        assert [(r["ticks"], r["ticks_fused"]) for r in reports] == [("6743", "6743"),
+                                                                     ("6744", "6744")]
+    finally:
+        node.destroy_node()

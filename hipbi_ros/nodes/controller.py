@@ -328,15 +328,20 @@ class Controller(Node):
         sup, inputs = self.supervisor, self.inputs
         local = inputs.local_now()
         mode = sup.current or Mode.WAITING
+        # This runs beside the tick: the tick in progress may already count as fused but not
+        # yet as a tick (the meter counts it when it returns). Fused ticks are reported among
+        # the counted ones, so that ticks_fused <= ticks in every report.
+        ticks = self.meter.count
+        fused = min(self.fused_ticks, ticks)
         values = {
             "mode": mode.value,
             "mode_age_s": 0.0 if sup.since is None else local - sup.since,
             "rate_hz": self.meter.rate(),
             "target_rate_hz": float(self.params["controller.rate"]),
-            "ticks": self.meter.count,
+            "ticks": ticks,
             "overruns": self.loop.overruns,
             "ticks_on_state": self.loop.kicks,
-            "ticks_fused": self.fused_ticks,
+            "ticks_fused": fused,
             "fused_errors": sup.fused_errors,
             "compute_ms_mean": self.meter.mean_ms(),
             "compute_ms_max": self.meter.max_ms(),
