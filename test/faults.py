@@ -95,6 +95,10 @@ class Probe:
         """(t, mode) of every controller /diagnostics message."""
         return [(r["t"], r["values"].get("mode")) for r in self.diags("hipbi_ros: controller")]
 
+    def collisions(self, t0: float = -float("inf"), t1: float = float("inf")) -> list:
+        """The collision events the probe received between monotonic times t0 and t1."""
+        return [e for e in self.events("collision") if t0 <= e["t"] <= t1]
+
     def timeline(self, t0: float) -> str:
         """The events and the controller's mode changes, in seconds from ``t0`` (for the
         failure messages of the fault tests)."""
@@ -172,7 +176,7 @@ class Stack:
         return self.envs.get(name) or ros_env(self.domain)
 
     def start(self, name: str) -> subprocess.Popen:
-        args = (["-p", f"recorder.output:={self.bag}"] if name == "recorder" else self.args)
+        args = ["-p", f"recorder.output:={self.bag}"] if name == "recorder" else self.args
         args = [*args, *self.node_args.get(name, ())]
         k = self.starts[name] = self.starts.get(name, 0) + 1
         log = open(os.path.join(self.out, "logs", f"{name}{'' if k == 1 else k}.log"), "w")

@@ -68,7 +68,7 @@ def test_remote_planner_over_a_veth_link_cut_and_restored(tmp_path):
     assert all(alive.values()), alive
     # The fault's handling, from the cut until 1 s after NORMAL is back, must not collide;
     # the rest of the episode is the planner's own (see test_fault_planner.py).
-    assert not [e for e in probe.events("collision") if t_cut <= e["t"] <= t_normal + 1.0], done
+    assert not probe.collisions(t_cut, t_normal + 1.0), done
     assert done["success"], done
     assert all(c == 0 for c in codes.values()), codes
     assert t_degraded - t_cut <= 1.5 + 0.6, t_degraded - t_cut

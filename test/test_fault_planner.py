@@ -47,7 +47,7 @@ def test_planner_killed_mid_episode_falls_back_safely_and_recovers_after_restart
     # The fault's handling, from the kill until 1 s after NORMAL is back, must not collide.
     # Later in the episode the planner's own rate applies (Table I, maze HiPBI LA 75 async:
     # 99% safe; one fresh-clone CI run here ended unsafe): reported, not asserted.
-    assert not [e for e in probe.events("collision") if t_kill <= e["t"] <= t_normal + 1.0], done
+    assert not probe.collisions(t_kill, t_normal + 1.0), done
     assert done["success"], done
     assert all(c == 0 for c in codes.values()), codes
     assert t_degraded - t_kill <= 1.5 + 0.6, t_degraded - t_kill

@@ -68,16 +68,14 @@ def test_stopped_state_stream_brings_the_arm_to_rest_within_limits_and_resumes(t
         stack.send("sim_bridge", signal.SIGCONT)
         codes = stack.stop(signal.SIGINT)
         probe.close()
-    collisions = [e["t"] for e in probe.events("collision")]
     if scenario == "box":
         # The fault's handling, from the stop to 1 s after NORMAL is back, must not collide.
         # Later in the episode the box world at these rates can (1 of 25 runs with no fault,
         # after the box's reversal, README "Known gaps"): reported, not asserted.
-        assert not [t for t in collisions if t_stop <= t <= t_back + 1.0], (
-            done, probe.timeline(t_stop))
+        assert not probe.collisions(t_stop, t_back + 1.0), (done, probe.timeline(t_stop))
         assert done["success"], done
     else:
-        assert done["safe"] and not collisions, (done, probe.timeline(t_stop))
+        assert done["safe"] and not probe.collisions(), (done, probe.timeline(t_stop))
     assert all(c == 0 for c in codes.values()), codes
     timeout = max(0.05, 2.0 / sim_rate)
     bag = F.check_bag_whole(stack.bag)

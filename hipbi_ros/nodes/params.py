@@ -50,8 +50,7 @@ NODE_PARAMETERS = {
     "sim.min_state_subscribers": NodeParameter(
         0, "the episode clock also waits until /joint_states has at least this many "
         "subscribers (hipbi-demo and hipbi.launch.py record:=true: 3, controller, planner and "
-        "recorder, so that the bag holds "
-        "the whole episode).", 0, 1000),
+        "recorder, so that the bag holds the whole episode).", 0, 1000),
     "sim.render_file": NodeParameter(
         "", "PNG written with a rendered frame when the episode ends ('' = none; Panda)."),
     "sim.frame_id": NodeParameter("world", "frame of the goal, obstacle and marker topics."),
