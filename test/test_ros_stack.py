@@ -39,8 +39,9 @@ EXPECTED_TYPES = {
 RATES = {"controller.rate": 250.0, "planner.rate": 1.0, "sim.rate": 12.5}
 PANDA_RATES = {"controller.rate": 200.0, "planner.rate": 4.0, "sim.rate": 100.0}
 # Every scenario plans with its file's iCEM population (the Table I benchmark's, 64 in the
-# planar worlds: a cycle of ~15-30 ms here). With half of it, the box world at these rates
-# collided in 4 of 26 seeded stack runs (test_fault_netns.py).
+# planar worlds: a cycle of ~15-30 ms here). With half of it, the box world at the fault
+# tests' rates (planner 2 Hz) collided in 4 of 26 seeded stack runs with no fault, with 64 in
+# 1 of 25; at this test's 1 Hz with 64 in 0 of 12 (README "Known gaps").
 PANDA_JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
 STAMPED = {"/hipbi/reference": "controller.rate", "/hipbi/temperatures": "planner.rate",
            "/joint_states": "sim.rate"}
