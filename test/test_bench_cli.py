@@ -105,6 +105,25 @@ def test_bench_same_seed_same_numbers(small_worlds, tmp_path, bench_run):
         (["--episodes", "0"], r"--episodes: expected >= 1, got 0"),
         (["--jobs", "0"], r"--jobs: expected >= 1, got 0"),
         (["--speed", "-1"], r"--speed: expected speeds >= 0, got -1"),
+        (["--set", "world.speed"], r"--set: expected KEY=VALUE, got 'world.speed'"),
+        (["--set", "world.sped=3"],
+         r"--set world.sped: not a parameter of the box scenario; closest: world.speed"),
+        (["--set", "world.speed=fast"],
+         r'--set world.speed: expected a number \(config/box.yaml has 5.0\), got "fast"'),
+        (["--set", "world.speed=[1"], r"--set world.speed: '\[1' is not a YAML value"),
+        (["--set", "world.speed={a: 1}"], r"--set world.speed: expected a number, a string"),
+        (["--set", "seed=3"], r"--set seed: set by --seed, not by --set"),
+        (["--set", "hipbi.horizon=10"], r"--set hipbi.horizon: set by --lookahead"),
+        (["--set", "world.speed=1", "--speed", "2"],
+         r"--set world.speed: the box speed is set by --speed"),
+        (["--set", "model.v_max=-1"],
+         r"--set \(env box\): v_max: expected a value in \(0.0, inf\], got -1"),
+        (["--env", "box,panda_dynamic", "--set", "world.travel=[0.1]"],
+         r"--set world.travel: expected a number \(config/box.yaml has 100.0\)"),
+        (["--env", "panda_dynamic", "--set", "world.speed=[0.3,0.1]"],
+         r"--set \(env panda_dynamic\): speed\[1\]: expected a value in \[0.3, inf\], got 0.1"),
+        (["--env", "box,maze", "--set", "world.travel=50"],
+         r"--set world.travel: not a parameter of the maze scenario"),
     ],
 )
 def test_bad_options_exit_with_code_2_naming_the_option(argv, match, capsys, tmp_path):
@@ -116,3 +135,67 @@ def test_bad_options_exit_with_code_2_naming_the_option(argv, match, capsys, tmp
     assert err.startswith("hipbi-bench: error: ")
     assert re.search(match, err), err
     assert not (tmp_path / "x").exists()  # nothing was run or written
+
+
+def test_set_overrides_reach_the_episodes_the_rows_and_the_tables(small_worlds, tmp_path):
+    """``--set model.v_max=2`` slows the particle: the same seed ends elsewhere, and every
+    output says which parameter was overridden (and drops the paper's numbers)."""
+    argv = ["--env", "box", "--method", "rmpflow", "--episodes", "1", "--jobs", "1",
+            "--no-progress", "--no-plots"]
+    assert cli.main(argv + ["--out", str(tmp_path / "base")]) == 0
+    assert cli.main(argv + ["--set", "model.v_max=2", "--out", str(tmp_path / "slow")]) == 0
+    base = json.loads((tmp_path / "base" / "results.json").read_text())[0]
+    slow = json.loads((tmp_path / "slow" / "results.json").read_text())[0]
+    assert base["overrides"] == {} and slow["overrides"] == {"model.v_max": 2}
+    assert slow["l2d_mean"] > base["l2d_mean"] + 1.0  # 30 steps at 2 px/step get less far
+    with open(tmp_path / "slow" / "results.csv", newline="") as f:
+        assert json.loads(next(csv.DictReader(f))["overrides"]) == {"model.v_max": 2}
+    md = (tmp_path / "slow" / "table1.md").read_text()
+    assert "Scenario overrides (--set): model.v_max=2" in md
+    assert "| RMPflow | 1 |" in md and md.rstrip().endswith("| - | - | - | - |")
+    assert "198.9" in (tmp_path / "base" / "table1.md").read_text()  # the paper's L2D
+    assert cli._OVERRIDES == {}  # nothing left for the next run in this process
+
+
+def test_set_overrides_reach_the_panda_scene(monkeypatch):
+    monkeypatch.setattr(cli, "_CACHE", {})
+    monkeypatch.setattr(cli, "_OVERRIDES", {"world.travel": 0.3, "world.speed": [0.2, 0.4]})
+    scen, config, scene = cli._panda("panda_dynamic")
+    assert config.scene.travel == 0.3 and tuple(config.scene.speed) == (0.2, 0.4)
+    assert scene.config.travel == 0.3
+
+
+def _args(*argv):
+    return cli.parser().parse_args(list(argv))
+
+
+def test_panda_cells_plan_at_the_scenarios_lookahead_unless_told():
+    cells = cli.cells_from_args(_args("--env", "panda_static", "--obstacles", "0,2"))
+    assert [(c.method, c.lookahead, c.mode, c.obstacles) for c in cells] == [
+        ("rmpflow", 25, "-", 0), ("rmpflow", 25, "-", 2), ("hipbi", 25, "async", 0),
+        ("hipbi", 25, "async", 2)]
+    cells = cli.cells_from_args(_args("--env", "panda_dynamic", "--obstacles", "0,3",
+                                      "--lookahead", "25,50"))
+    assert [(c.method, c.lookahead, c.obstacles) for c in cells] == [
+        ("rmpflow", 25, 3), ("hipbi", 25, 3), ("hipbi", 50, 3)]  # dynamic: no 0 spheres
+    # The planar worlds keep Table I's look-aheads by default.
+    assert sorted({c.lookahead for c in cli.cells_from_args(_args("--env", "box"))}) == [
+        0, 25, 50, 75]
+
+
+def test_a_panda_cells_lookahead_reaches_its_planner(monkeypatch):
+    monkeypatch.setattr(cli, "_CACHE", {})
+    own = cli._panda("panda_static")[1]
+    longer = cli._panda("panda_static", 50)[1]
+    assert own.hipbi.horizon == 25 and longer.hipbi.horizon == 50
+    assert cli._panda("panda_static", 25)[1].hipbi == own.hipbi  # the scenario's own
+
+
+def test_panda_table_names_the_lookahead_when_several_run():
+    rows = [dict(env="panda_static", method=m, lookahead=la, obstacles=1, episodes=1, suc=100.0,
+                 safe=100.0, l2d_mean=0.05, ts_mean=300.0)
+            for m, la in (("rmpflow", 25), ("hipbi", 25), ("hipbi", 50))]
+    md = cli.table_markdown(rows)
+    assert "| panda_static | rmpflow | 1 |" in md
+    assert "| panda_static | hipbi (LA 25) | 1 |" in md and "| hipbi (LA 50) | 1 |" in md
+    assert "| panda_static | hipbi | 1 |" in cli.table_markdown(rows[:2])

@@ -10,12 +10,24 @@ numbers beside the paper's), ``ablation_speed.png`` when several ``--speed`` val
 
 Example (one cell): ``hipbi-bench --env box --method hipbi --lookahead 75 --mode async
 --episodes 20 --out runs/box_hipbi``.
+
+The Panda's HiPBI plans asynchronously at the scenario's look-ahead (``hipbi.horizon``, 25
+steps of 0.1 s as in the paper) unless ``--lookahead`` is given; RMPflow's rows carry that
+look-ahead as a label.
+
+``--set KEY=VALUE`` (repeatable) overrides one of the scenario files' parameters for the whole
+run, for ablations beyond ``--speed``: a dotted name of ``config/<env>.yaml`` and a YAML value,
+for example ``--set world.speed=[0.2,0.4]`` (the Panda's moving spheres). Every selected env
+must have the parameter, and the scenarios are built with it before any episode runs, so a bad
+name or value stops the run with one line naming it (exit code 2). The overrides are written
+into every row of the results.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import difflib
 import json
 import os
 import sys
@@ -25,13 +37,20 @@ from multiprocessing import get_context
 from typing import Optional
 
 import numpy as np
+import yaml
 
-from hipbi_ros.core.exceptions import HipbiError, UnknownNameError
+from hipbi_ros.core.exceptions import ConfigError, HipbiError, UnknownNameError
 from hipbi_ros.bench.episode import METHODS, MODES
 
 PLANAR_ENVS = ("box", "maze")
 PANDA_ENVS = ("panda_static", "panda_dynamic")
 ENVS = PLANAR_ENVS + PANDA_ENVS
+#: ``--lookahead``'s default in the planar worlds (Table I's columns).
+PLANAR_LOOKAHEADS = "25,50,75"
+#: Parameters that another option sets: ``--set`` may not override them.
+SET_BY_OPTION = {"scenario": "--env", "world.setting": "--env",
+                 "world.n_obstacles": "--obstacles", "hipbi.horizon": "--lookahead",
+                 "icem_mpc.horizon": "--lookahead", "seed": "--seed"}
 
 
 @dataclass(frozen=True)
@@ -70,7 +89,9 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hipbi-bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--env", default="box,maze", help="box,maze,panda_static,panda_dynamic")
     p.add_argument("--method", default="rmpflow,icem,hipbi", help="rmpflow,icem,hipbi")
-    p.add_argument("--lookahead", default="25,50,75", help="look-ahead steps (planners)")
+    p.add_argument("--lookahead", default=None,
+                   help="look-ahead steps (planners; default 25,50,75 in the planar worlds, "
+                        "the scenario's hipbi.horizon, 25, for the Panda)")
     p.add_argument("--mode", default="sync,async", help="sync,async (planners)")
     p.add_argument("--episodes", type=int, default=100, help="episodes per cell")
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
@@ -80,13 +101,16 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=max(1, os.cpu_count() or 1), help="processes")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG outputs")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario parameter (dotted name, YAML value), e.g. "
+                        "world.speed=[0.2,0.4]; repeatable")
     return p
 
 
 def cells_from_args(a) -> list:
     envs = _list(a.env, str, "env", ENVS)
     methods = _list(a.method, str, "method", METHODS)
-    las = _list(a.lookahead, int, "lookahead")
+    las = _list(a.lookahead or PLANAR_LOOKAHEADS, int, "lookahead")
     modes = _list(a.mode, str, "mode", MODES)
     for la in las:
         if la < 1:
@@ -102,14 +126,20 @@ def cells_from_args(a) -> list:
     cells = []
     for env in envs:
         if env in PANDA_ENVS:
+            from hipbi_ros.scenario import scenario_params
+
             obst = _list(a.obstacles, int, "obstacles")
+            # RMPflow's row carries the scenario's look-ahead as its label (it plans nothing).
+            own = int(scenario_params(env)["hipbi.horizon"])
             for m in methods:
                 if m == "icem":
                     continue  # the paper runs no iCEM-MPC on the Panda (too slow, Sec. V)
-                for k in obst:
-                    if env == "panda_dynamic" and k < 1:
-                        continue
-                    cells.append(Cell(env, m, 25, "async" if m == "hipbi" else "-", None, k))
+                for la in (las if m == "hipbi" and a.lookahead else [own]):
+                    for k in obst:
+                        if env == "panda_dynamic" and k < 1:
+                            continue
+                        cells.append(Cell(env, m, la, "async" if m == "hipbi" else "-", None,
+                                          k))
             continue
         for v in speeds if env == "box" else [None]:
             for m in methods:
@@ -122,32 +152,117 @@ def cells_from_args(a) -> list:
     return cells
 
 
+def overrides_from_args(a, cells: list) -> dict:
+    """The ``--set`` overrides, checked against every env of ``cells`` (see module docstring).
+
+    Raises:
+        ConfigError: not ``KEY=VALUE``, a key another option sets, a value that is not YAML
+            or that a scenario rejects (naming the env).
+        UnknownNameError: a key one of the envs does not have (with the closest names).
+    """
+    from hipbi_ros.scenario import scenario_params
+
+    over: dict = {}
+    for item in a.set:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ConfigError(f"--set: expected KEY=VALUE, got {item!r}")
+        if key in SET_BY_OPTION:
+            raise ConfigError(f"--set {key}: set by {SET_BY_OPTION[key]}, not by --set")
+        if key == "world.speed" and a.speed is not None:
+            raise ConfigError("--set world.speed: the box speed is set by --speed; give one")
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as e:
+            why = getattr(e, "problem", None) or type(e).__name__
+            raise ConfigError(f"--set {key}: {text!r} is not a YAML value ({why})") from None
+        if value is None or isinstance(value, dict):
+            raise ConfigError(f"--set {key}: expected a number, a string, a boolean or a "
+                              f"list, got {text!r}")
+        over[key] = value
+    if not over:
+        return over
+    for env in dict.fromkeys(c.env for c in cells):
+        known = scenario_params(env)
+        for key in over:
+            if key not in known:
+                close = difflib.get_close_matches(key, list(known), n=3)
+                hint = (f"; closest: {', '.join(close)}" if close
+                        else f"; see config/{env}.yaml")
+                raise UnknownNameError(f"--set {key}: not a parameter of the {env} "
+                                       f"scenario{hint}")
+            if _kind(over[key]) != _kind(known[key]):
+                raise ConfigError(f"--set {key}: expected {_kind(known[key])} (config/{env}"
+                                  f".yaml has {json.dumps(known[key])}), got "
+                                  f"{json.dumps(over[key])}")
+        _check_scenario(env, over)
+    return over
+
+
+def _kind(value) -> str:
+    """What kind of YAML value this is (numbers of either type are one kind)."""
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, (int, float)):
+        return "a number"
+    return "a list" if isinstance(value, list) else "a string"
+
+
+def _check_scenario(env: str, over: dict) -> None:
+    """Build ``env``'s scenario (and its world or Panda episode settings) with ``over``."""
+    from hipbi_ros.scenario import build, build_world, scenario_params
+
+    try:
+        params = scenario_params(env, over)
+        scen = build(params)
+        if env in PANDA_ENVS:
+            from hipbi_ros.bench.panda import episode_config
+
+            episode_config(scen)
+        else:
+            build_world(params)
+    except (HipbiError, TypeError, ValueError) as e:
+        # TypeError: a value of the wrong kind (a string where a number goes) met a check.
+        raise ConfigError(f"--set (env {env}): {e}") from None
+
+
 # ---------------------------------------------------------------- workers
 
 _CACHE: dict = {}
+#: This run's ``--set`` overrides (set by :func:`main` before the workers fork).
+_OVERRIDES: dict = {}
+
+
+def _overrides_key() -> str:
+    return json.dumps(_OVERRIDES, sort_keys=True)
 
 
 def _planar(cell: Cell):
     from hipbi_ros.scenario import build, build_world, scenario_params
 
-    key = (cell.env, cell.lookahead, cell.speed)
+    key = (cell.env, cell.lookahead, cell.speed, _overrides_key())
     if key not in _CACHE:
-        over = {} if cell.speed is None else {"world.speed": float(cell.speed)}
+        over = dict(_OVERRIDES)
+        if cell.speed is not None:
+            over["world.speed"] = float(cell.speed)
         params = scenario_params(cell.env, over)
         _CACHE[key] = (build(params, lookahead=max(cell.lookahead, 1)), build_world(params))
     return _CACHE[key]
 
 
-def _panda(env: str):
-    """Scenario, episode config and a PyBullet scene reused by this worker process."""
-    if env not in _CACHE:
+def _panda(env: str, lookahead: Optional[int] = None):
+    """Scenario, episode config and a PyBullet scene reused by this worker process, with
+    HiPBI's look-ahead ``lookahead`` steps (None: the scenario's ``hipbi.horizon``)."""
+    key = (env, lookahead, _overrides_key())
+    if key not in _CACHE:
         from hipbi_ros.bench.panda import _make_scene, episode_config
         from hipbi_ros.scenario import build, scenario_params
 
-        scen = build(scenario_params(env))
+        scen = build(scenario_params(env, dict(_OVERRIDES)), lookahead=lookahead)
         config = episode_config(scen)
-        _CACHE[env] = (scen, config, _make_scene(config, scen.policy.model))
-    return _CACHE[env]
+        _CACHE[key] = (scen, config, _make_scene(config, scen.policy.model))
+    return _CACHE[key]
 
 
 def run_task(task) -> tuple:
@@ -157,7 +272,7 @@ def run_task(task) -> tuple:
     if cell.env in PANDA_ENVS:
         from hipbi_ros.bench.panda import run_panda_episode
 
-        scen, config, scene = _panda(cell.env)
+        scen, config, scene = _panda(cell.env, cell.lookahead)
         m = run_panda_episode(cell.method, cell.env.split("_")[1], cell.obstacles, seed,
                               config, policy=scen.policy, scene=scene)
         m = {k: m[k] for k in ("success", "safe", "l2d", "ts", "worst_joint_margin",
@@ -194,6 +309,7 @@ def summarize(cell: Cell, metrics: list, seed0: int) -> dict:
             "max_speed_ratio": float(max(m["max_speed_ratio"] for m in metrics)),
         }),
         wall_s=float(sum(m["wall_s"] for m in metrics)),
+        overrides=dict(_OVERRIDES),
     )
     return row
 
@@ -237,7 +353,7 @@ def run_cells(cells: list, episodes: int, seed: int, jobs: int, progress: bool =
 FIELDS = [
     "env", "method", "lookahead", "mode", "speed", "obstacles", "episodes", "seed", "suc",
     "safe", "l2d_mean", "l2d_std", "ts_mean", "ts_std", "latency", "wall_s",
-    "worst_joint_margin", "max_speed_ratio",
+    "worst_joint_margin", "max_speed_ratio", "overrides",
 ]
 
 
@@ -248,7 +364,8 @@ def write_outputs(rows: list, out: str) -> None:
     with open(os.path.join(out, "results.csv"), "w", newline="") as f:
         w = csv.DictWriter(f, FIELDS, extrasaction="ignore")
         w.writeheader()
-        w.writerows(rows)
+        w.writerows({**r, "overrides": json.dumps(r.get("overrides") or {}, sort_keys=True)}
+                    for r in rows)
     with open(os.path.join(out, "table1.md"), "w") as f:
         f.write(table_markdown(rows))
 
@@ -264,6 +381,10 @@ def table_markdown(rows: list) -> str:
     from hipbi_ros.bench.paper import TABLE_I
 
     lines = []
+    over = next((r["overrides"] for r in rows if r.get("overrides")), None)
+    if over:
+        lines.append("\nScenario overrides (--set): "
+                     + ", ".join(f"{k}={json.dumps(v)}" for k, v in sorted(over.items())))
     for env in PLANAR_ENVS:
         sub = [r for r in rows if r["env"] == env and r.get("obstacles") is None]
         if not sub:
@@ -275,7 +396,8 @@ def table_markdown(rows: list) -> str:
         for r in sub:
             key = (env, r["method"], r["lookahead"] if r["method"] != "rmpflow" else 0,
                    r["mode"] if r["method"] != "rmpflow" else "-")
-            p = TABLE_I.get(key) if r.get("speed") is None else None
+            # The paper's numbers stand beside our default scenario only.
+            p = TABLE_I.get(key) if r.get("speed") is None and not r.get("overrides") else None
             ps = ["-"] * 4 if p is None else [
                 f"{p[0]}", f"{p[1]}", f"{p[2]} ± {p[3]}", f"{p[4]} ± {p[5]}"]
             sp = "" if r.get("speed") is None else f" @ {r['speed']:g} px/step"
@@ -289,28 +411,37 @@ def table_markdown(rows: list) -> str:
         lines.append("\n### Panda (success / safety vs number of spheres)\n")
         lines.append("| env | method | spheres | episodes | SUC % | SAFE % | L2D [m] | TS |")
         lines.append("|---|---|---|---|---|---|---|---|")
+        several = len({r["lookahead"] for r in pand if r["method"] == "hipbi"}) > 1
         for r in pand:
+            name = (f"{r['method']} (LA {r['lookahead']})" if several and r["method"] == "hipbi"
+                    else r["method"])
             lines.append(
-                f"| {r['env']} | {r['method']} | {r['obstacles']} | {r['episodes']} | "
+                f"| {r['env']} | {name} | {r['obstacles']} | {r['episodes']} | "
                 f"{r['suc']:.0f} | {r['safe']:.0f} | {r['l2d_mean']:.3f} | {r['ts_mean']:.0f} |"
             )
     return "\n".join(lines) + "\n"
 
 
 def main(argv=None) -> int:
+    global _OVERRIDES
     a = parser().parse_args(argv)
     try:
         cells = cells_from_args(a)
+        a.overrides = overrides_from_args(a, cells)
     except HipbiError as e:
         print(f"hipbi-bench: error: {e}", file=sys.stderr)
         return 2
-    t0 = time.perf_counter()
-    rows = run_cells(cells, a.episodes, a.seed, a.jobs, not a.no_progress)
-    write_outputs(rows, a.out)
-    if not a.no_plots:
-        from hipbi_ros.bench import plots
+    _OVERRIDES = a.overrides
+    try:
+        t0 = time.perf_counter()
+        rows = run_cells(cells, a.episodes, a.seed, a.jobs, not a.no_progress)
+        write_outputs(rows, a.out)
+        if not a.no_plots:
+            from hipbi_ros.bench import plots
 
-        plots.make_all(rows, cells, a)
+            plots.make_all(rows, cells, a)
+    finally:
+        _OVERRIDES = {}
     print(table_markdown(rows))
     print(f"{len(cells)} cells x {a.episodes} episodes in {time.perf_counter() - t0:.1f} s; "
           f"results in {a.out}")

@@ -20,8 +20,10 @@ def draw_world(ax, ctx) -> None:
         ax.add_patch(plt.Circle(c, r, color="0.6"))
 
 
-def episode_paths(env: str, cells: list, seed: int, path: str) -> None:
-    """Paths of each method of ``env`` on one seed (the world drawn at its final state)."""
+def episode_paths(env: str, cells: list, seed: int, path: str,
+                  overrides: dict = None) -> None:
+    """Paths of each method of ``env`` on one seed (the world drawn at its final state), with
+    the run's ``--set`` ``overrides``."""
     from hipbi_ros.bench.episode import run_episode
     from hipbi_ros.scenario import build, build_world, scenario_params
 
@@ -34,7 +36,7 @@ def episode_paths(env: str, cells: list, seed: int, path: str) -> None:
     if not chosen:
         return
     fig, ax = plt.subplots(figsize=(6, 6))
-    params = scenario_params(env)
+    params = scenario_params(env, dict(overrides or {}))
     ctx = None
     for (m, mode), c in sorted(chosen.items()):
         scen = build(params, lookahead=max(c.lookahead, 1))
@@ -89,14 +91,21 @@ def panda_success(rows: list, path: str) -> None:
     envs = sorted({r["env"] for r in sub}, reverse=True)
     fig, axes = plt.subplots(1, len(envs), figsize=(5 * len(envs), 4), squeeze=False)
     for ax, env in zip(axes[0], envs):
-        for m in ("rmpflow", "hipbi"):
-            rs = sorted((r for r in sub if r["env"] == env and r["method"] == m),
-                        key=lambda r: r["obstacles"])
-            if not rs:
-                continue
+        lines = sorted({(r["method"], r["lookahead"]) for r in sub if r["env"] == env},
+                       key=lambda ml: (ml[0] != "rmpflow", ml[1]))
+        several = len({la for m, la in lines if m == "hipbi"}) > 1
+        for m, la in lines:
+            rs = sorted((r for r in sub if r["env"] == env and r["method"] == m
+                         and r["lookahead"] == la), key=lambda r: r["obstacles"])
             k = [r["obstacles"] for r in rs]
-            ax.plot(k, [r["suc"] for r in rs], "-o", color=COLORS[m], label=f"{m} success")
-            ax.plot(k, [r["safe"] for r in rs], ":x", color=COLORS[m], label=f"{m} safety")
+            name = f"{m} LA {la}" if m == "hipbi" and several else m
+            color = COLORS.get(m, "k")
+            alpha = 1.0 if m != "hipbi" or not several else 0.45 + 0.55 * (
+                la / max(l for mm, l in lines if mm == "hipbi"))
+            ax.plot(k, [r["suc"] for r in rs], "-o", color=color, alpha=alpha,
+                    label=f"{name} success")
+            ax.plot(k, [r["safe"] for r in rs], ":x", color=color, alpha=alpha,
+                    label=f"{name} safety")
         ax.set_title(env)
         ax.set_xlabel("number of spheres")
         ax.set_ylabel("rate [%]")
@@ -112,7 +121,8 @@ def make_all(rows: list, cells: list, args) -> None:
     os.makedirs(out, exist_ok=True)
     for env in ("box", "maze"):
         if any(c.env == env for c in cells):
-            episode_paths(env, cells, args.seed, os.path.join(out, f"episodes_{env}.png"))
+            episode_paths(env, cells, args.seed, os.path.join(out, f"episodes_{env}.png"),
+                          getattr(args, "overrides", None))
     ablation_speed(rows, os.path.join(out, "ablation_speed.png"))
     panda_success(rows, os.path.join(out, "panda_success.png"))
     if any(c.env.startswith("panda") for c in cells):
@@ -120,12 +130,16 @@ def make_all(rows: list, cells: list, args) -> None:
             from hipbi_ros.bench.panda import render_episode_strip
         except ImportError:
             return
-        for m in ("rmpflow", "hipbi"):
-            if any(c.method == m and c.env.startswith("panda") for c in cells):
-                from hipbi_ros.bench.cli import _panda
+        from hipbi_ros.bench.cli import _panda
 
-                env = next(c.env for c in cells if c.env.startswith("panda"))
-                _, config, _ = _panda(env)
-                k = max(c.obstacles for c in cells if c.env == env)
-                render_episode_strip(m, env.split("_")[1], k, args.seed,
-                                     os.path.join(out, f"panda_{m}_frames.png"), config=config)
+        for m in ("rmpflow", "hipbi"):
+            mine = [c for c in cells if c.method == m and c.env.startswith("panda")]
+            if not mine:
+                continue
+            # The first Panda env's most crowded cell, at its longest look-ahead.
+            env = mine[0].env
+            k = max(c.obstacles for c in mine if c.env == env)
+            la = max(c.lookahead for c in mine if c.env == env)
+            _, config, _ = _panda(env, la)
+            render_episode_strip(m, env.split("_")[1], k, args.seed,
+                                 os.path.join(out, f"panda_{m}_frames.png"), config=config)
