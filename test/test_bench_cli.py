@@ -140,10 +140,12 @@ def test_bad_options_exit_with_code_2_naming_the_option(argv, match, capsys, tmp
 def test_set_overrides_reach_the_episodes_the_rows_and_the_tables(small_worlds, tmp_path):
     """``--set model.v_max=2`` slows the particle: the same seed ends elsewhere, and every
     output says which parameter was overridden (and drops the paper's numbers)."""
-    argv = ["--env", "box", "--method", "rmpflow", "--episodes", "1", "--jobs", "1",
-            "--no-progress", "--no-plots"]
-    assert cli.main(argv + ["--out", str(tmp_path / "base")]) == 0
-    assert cli.main(argv + ["--set", "model.v_max=2", "--out", str(tmp_path / "slow")]) == 0
+    def argv(jobs=1):
+        return ["--env", "box", "--method", "rmpflow", "--episodes", "1", "--jobs", str(jobs),
+                "--no-progress", "--no-plots"]
+
+    assert cli.main(argv() + ["--out", str(tmp_path / "base")]) == 0
+    assert cli.main(argv() + ["--set", "model.v_max=2", "--out", str(tmp_path / "slow")]) == 0
     base = json.loads((tmp_path / "base" / "results.json").read_text())[0]
     slow = json.loads((tmp_path / "slow" / "results.json").read_text())[0]
     assert base["overrides"] == {} and slow["overrides"] == {"model.v_max": 2}
@@ -155,6 +157,10 @@ def test_set_overrides_reach_the_episodes_the_rows_and_the_tables(small_worlds, 
     assert "| RMPflow | 1 |" in md and md.rstrip().endswith("| - | - | - | - |")
     assert "198.9" in (tmp_path / "base" / "table1.md").read_text()  # the paper's L2D
     assert cli._OVERRIDES == {}  # nothing left for the next run in this process
+    # The forked workers plan with the overrides too.
+    assert cli.main(argv(2) + ["--set", "model.v_max=2", "--out", str(tmp_path / "two")]) == 0
+    forked = json.loads((tmp_path / "two" / "results.json").read_text())[0]
+    assert forked["l2d_mean"] == slow["l2d_mean"] and forked["ts_mean"] == slow["ts_mean"]
 
 
 def test_set_overrides_reach_the_panda_scene(monkeypatch):
