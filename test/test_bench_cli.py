@@ -205,3 +205,41 @@ def test_panda_table_names_the_lookahead_when_several_run():
     assert "| panda_static | rmpflow | 1 |" in md
     assert "| panda_static | hipbi (LA 25) | 1 |" in md and "| hipbi (LA 50) | 1 |" in md
     assert "| panda_static | hipbi | 1 |" in cli.table_markdown(rows[:2])
+
+
+def test_bench_writes_every_episode_to_episodes_csv(bench_run):
+    _, out = bench_run
+    rows = json.loads((out / "results.json").read_text())
+    with open(out / "episodes.csv", newline="") as f:
+        eps = list(csv.DictReader(f))
+    assert len(eps) == sum(r["episodes"] for r in rows)
+    for r in rows:
+        mine = [e for e in eps if (e["method"], e["mode"], int(e["lookahead"])) ==
+                (r["method"], r["mode"], r["lookahead"])]
+        assert [int(e["seed"]) for e in mine] == list(range(r["seed"], r["seed"] + r["episodes"]))
+        assert 100.0 * sum(e["success"] == "True" for e in mine) / len(mine) == r["suc"]
+        assert 100.0 * sum(e["safe"] == "True" for e in mine) / len(mine) == r["safe"]
+        assert sum(float(e["l2d"]) for e in mine) / len(mine) == pytest.approx(r["l2d_mean"])
+        assert sum(float(e["ts"]) for e in mine) / len(mine) == pytest.approx(r["ts_mean"])
+
+
+def test_an_interrupted_run_keeps_the_episodes_it_finished(small_worlds, tmp_path, monkeypatch,
+                                                          capsys):
+    real, calls = cli.run_task, []
+
+    def run_task(task):
+        calls.append(task)
+        if len(calls) == 3:
+            raise KeyboardInterrupt  # Ctrl-C during the third episode
+        return real(task)
+
+    monkeypatch.setattr(cli, "run_task", run_task)
+    code = cli.main(["--env", "box", "--method", "rmpflow", "--episodes", "4", "--jobs", "1",
+                     "--no-progress", "--no-plots", "--out", str(tmp_path)])
+    assert code == 130
+    with open(tmp_path / "episodes.csv", newline="") as f:
+        eps = list(csv.DictReader(f))
+    assert [int(e["seed"]) for e in eps] == [0, 1]
+    assert all(e["method"] == "rmpflow" and float(e["l2d"]) > 0 for e in eps)
+    assert "interrupted; the 2 finished episodes are in" in capsys.readouterr().err
+    assert not (tmp_path / "results.json").exists()  # no summary of a partial run

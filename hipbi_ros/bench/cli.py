@@ -3,7 +3,9 @@
 Every cell (env, method, look-ahead, mode[, speed][, obstacles]) runs ``--episodes`` seeded
 episodes; episode ``i`` uses seed ``--seed + i`` for the world and the planner, so all methods
 see the same worlds. Episodes are spread over ``--jobs`` processes. Outputs in ``--out``:
-``results.json`` / ``results.csv`` (one row per cell, rates in percent), ``table1.md`` (our
+``results.json`` / ``results.csv`` (one row per cell, rates in percent), ``episodes.csv``
+(one row per episode: its seed, success, safety, L2D, TS, ...; written as each episode ends,
+so an interrupted run keeps the episodes it finished), ``table1.md`` (our
 numbers beside the paper's), ``ablation_speed.png`` when several ``--speed`` values are given,
 ``episodes_<env>.png`` (paths of each method on the first seed) and, for the Panda,
 ``panda_success.png`` and frame strips.
@@ -34,7 +36,7 @@ import sys
 import time
 from dataclasses import dataclass, asdict
 from multiprocessing import get_context
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 import yaml
@@ -314,7 +316,20 @@ def summarize(cell: Cell, metrics: list, seed0: int) -> dict:
     return row
 
 
-def run_cells(cells: list, episodes: int, seed: int, jobs: int, progress: bool = True) -> list:
+def _ignore_sigint() -> None:
+    """Workers leave Ctrl-C to the main process, which stops them (no traceback from each)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def run_cells(cells: list, episodes: int, seed: int, jobs: int, progress: bool = True,
+              on_episode: Optional[Callable[[int, Cell, int, dict], None]] = None) -> list:
+    """Run every cell's episodes over ``jobs`` processes; one summary row per cell.
+
+    ``on_episode(cell index, cell, seed, metrics)`` is called in this process as each
+    episode ends (in the order they end). An exception (Ctrl-C) stops the workers at once.
+    """
     tasks = [(i, c, seed + e) for i, c in enumerate(cells) for e in range(episodes)]
     # Long episodes first so the two cores stay busy until the end.
     tasks.sort(key=lambda t: (t[1].method != "hipbi", -t[1].lookahead))
@@ -328,16 +343,23 @@ def run_cells(cells: list, episodes: int, seed: int, jobs: int, progress: bool =
         it = map(run_task, tasks)
         pool = None
     else:
-        pool = get_context("fork").Pool(jobs)
+        pool = get_context("fork").Pool(jobs, initializer=_ignore_sigint)
         it = pool.imap_unordered(run_task, tasks, chunksize=1)
+    done = False
     try:
         for idx, s, m in it:
             results[idx].append((s, m))
+            if on_episode is not None:
+                on_episode(idx, cells[idx], s, m)
             if bar is not None:
                 bar.update(1)
+        done = True
     finally:
         if pool is not None:
-            pool.close()
+            if done:
+                pool.close()
+            else:
+                pool.terminate()  # not the queued episodes' end
             pool.join()
         if bar is not None:
             bar.close()
@@ -355,6 +377,42 @@ FIELDS = [
     "safe", "l2d_mean", "l2d_std", "ts_mean", "ts_std", "latency", "wall_s",
     "worst_joint_margin", "max_speed_ratio", "overrides",
 ]
+
+
+EPISODE_FIELDS = [
+    "env", "method", "lookahead", "mode", "speed", "obstacles", "seed", "success", "safe",
+    "l2d", "ts", "collisions", "latency", "worst_joint_margin", "max_speed_ratio", "wall_s",
+    "overrides",
+]
+
+
+class EpisodeLog:
+    """``episodes.csv``: one row per episode (:data:`EPISODE_FIELDS`), written and flushed as
+    each episode ends, so an interrupted run keeps every episode it finished; :meth:`close`
+    sorts the rows by cell and seed (``sort=False`` leaves them in the order they ended)."""
+
+    def __init__(self, path: str):
+        self.path = path
+        self.rows: list = []
+        self._f = open(path, "w", newline="")
+        self._w = csv.DictWriter(self._f, EPISODE_FIELDS, extrasaction="ignore")
+        self._w.writeheader()
+        self._f.flush()
+
+    def add(self, idx: int, cell: Cell, seed: int, metrics: dict) -> None:
+        row = {**asdict(cell), "seed": seed, **metrics,
+               "overrides": json.dumps(_OVERRIDES, sort_keys=True)}
+        self.rows.append((idx, seed, row))
+        self._w.writerow(row)
+        self._f.flush()
+
+    def close(self, sort: bool = True) -> None:
+        self._f.close()
+        if sort:
+            with open(self.path, "w", newline="") as f:
+                w = csv.DictWriter(f, EPISODE_FIELDS, extrasaction="ignore")
+                w.writeheader()
+                w.writerows(r for _, _, r in sorted(self.rows, key=lambda t: t[:2]))
 
 
 def write_outputs(rows: list, out: str) -> None:
@@ -432,9 +490,20 @@ def main(argv=None) -> int:
         print(f"hipbi-bench: error: {e}", file=sys.stderr)
         return 2
     _OVERRIDES = a.overrides
+    os.makedirs(a.out, exist_ok=True)
+    log = EpisodeLog(os.path.join(a.out, "episodes.csv"))
     try:
         t0 = time.perf_counter()
-        rows = run_cells(cells, a.episodes, a.seed, a.jobs, not a.no_progress)
+        try:
+            rows = run_cells(cells, a.episodes, a.seed, a.jobs, not a.no_progress, log.add)
+        except BaseException as e:
+            log.close(sort=False)
+            print(f"hipbi-bench: {'interrupted' if isinstance(e, KeyboardInterrupt) else 'failed'}"
+                  f"; the {len(log.rows)} finished episodes are in {log.path}", file=sys.stderr)
+            if isinstance(e, KeyboardInterrupt):
+                return 130
+            raise
+        log.close()
         write_outputs(rows, a.out)
         if not a.no_plots:
             from hipbi_ros.bench import plots
