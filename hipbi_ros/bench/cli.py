@@ -359,7 +359,7 @@ def run_cells(cells: list, episodes: int, seed: int, jobs: int, progress: bool =
             if done:
                 pool.close()
             else:
-                pool.terminate()  # not the queued episodes' end
+                pool.terminate()  # do not wait for the queued episodes
             pool.join()
         if bar is not None:
             bar.close()
