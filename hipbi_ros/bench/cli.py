@@ -395,9 +395,14 @@ class EpisodeLog:
         self.path = path
         self.rows: list = []
         self._f = open(path, "w", newline="")
-        self._w = csv.DictWriter(self._f, EPISODE_FIELDS, extrasaction="ignore")
-        self._w.writeheader()
+        self._w = self._writer(self._f)
         self._f.flush()
+
+    @staticmethod
+    def _writer(f) -> csv.DictWriter:
+        w = csv.DictWriter(f, EPISODE_FIELDS, extrasaction="ignore")
+        w.writeheader()
+        return w
 
     def add(self, idx: int, cell: Cell, seed: int, metrics: dict) -> None:
         row = {**asdict(cell), "seed": seed, **metrics,
@@ -410,9 +415,8 @@ class EpisodeLog:
         self._f.close()
         if sort:
             with open(self.path, "w", newline="") as f:
-                w = csv.DictWriter(f, EPISODE_FIELDS, extrasaction="ignore")
-                w.writeheader()
-                w.writerows(r for _, _, r in sorted(self.rows, key=lambda t: t[:2]))
+                self._writer(f).writerows(r for _, _, r in sorted(self.rows,
+                                                                  key=lambda t: t[:2]))
 
 
 def write_outputs(rows: list, out: str) -> None:
