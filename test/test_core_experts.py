@@ -468,3 +468,34 @@ def test_context_predict_moves_what_moves_and_keeps_the_rest():
         else:
             assert a == b, f.name
     assert got.extras is ctx.extras and type(got.spheres) is Spheres
+
+
+def test_the_brake_asks_at_least_the_deceleration_that_stops_the_approach():
+    # mu >= brake * sdot^2 / (2 s) while approaching: a moving obstacle that closes in fast
+    # gets the push that stops it within the clearance; leaving, or with brake 0, mu is the
+    # forcing term alone.
+    base = dict(r_w=0.2, gain=6.0, length=0.04, damping=4.0)
+    off, on = SphereAvoidance(**base), SphereAvoidance(**base, brake=2.0)
+    s = np.array([0.1, 0.05, 0.02, 0.01])
+    for v_obst in (-0.6, 0.6):  # the obstacle comes towards the point (at +x), then leaves
+        ctx = _circle_ctx((-v_obst, 0.0))
+        q = np.stack([20.0 + PM.radius + s, np.zeros_like(s)], -1)
+        kin = PM.kinematics(q, np.zeros_like(q))
+        tm = on.task_map(kin, ctx)
+        np.testing.assert_allclose(tm.xd[:, 0], v_obst, atol=1e-12)
+        mu_on, mu_off = on.gaussian(tm, ctx).mu[:, 0], off.gaussian(tm, ctx).mu[:, 0]
+        if v_obst < 0:
+            need = v_obst ** 2 / (2 * s)
+            assert np.all(mu_on >= 2.0 * need * (1 - 1e-9))
+            assert np.all(mu_on >= mu_off) and np.any(mu_on > mu_off)
+            assert np.all(mu_off < 2.0 * need)  # the forcing term alone asks for less
+        else:
+            np.testing.assert_array_equal(mu_on, mu_off)
+
+
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), float("inf"), True, "2"])
+def test_a_bad_brake_is_refused_with_its_name(bad):
+    from hipbi_ros.core.exceptions import ConfigError
+
+    with pytest.raises(ConfigError, match=r"experts\.spheres\.brake"):
+        SphereAvoidance(brake=bad)

@@ -175,6 +175,8 @@ def test_no_obstacles_no_floor_and_an_all_zero_temperature_row(model, experts):
     {"velocity_limits": {"ratio": 0.3, "limit_gain": 5.0, "v_max": 1.5}},
     {"damping": {"v_max": DQ_MAX, "ratio": 0.5}},
     {"goal": {"point": 30, "softness": 2.0, "w_near": 20.0, "sigma": 0.3}},
+    {"spheres": {"brake": 2.0, "r_w": 0.3}, "boxes": {"brake": 1.0},
+     "self_collision": {"brake": 1.5}, "joint_limits": {"brake": 1.0}},
 ])
 def test_parameter_overrides_and_point_subsets_equal_the_reference(model, overrides):
     exps = panda_experts(model, overrides)
@@ -185,6 +187,21 @@ def test_parameter_overrides_and_point_subsets_equal_the_reference(model, overri
     _assert_pullbacks_equal(pf, pr, model.kinematics(q, qd), ctx)
     beta = np.full(8, 1.0 / 8)
     np.testing.assert_allclose(pf.action(q, qd, ctx, beta), pr.action(q, qd, ctx, beta), **TOL)
+
+
+def test_the_brake_changes_the_compiled_pullbacks_as_it_does_the_reference(model):
+    # The case above with brake on would pass if the kernels ignored it where it never
+    # binds: on these states it changes the reference's pull-backs, and the compiled ones
+    # follow.
+    q, qd = _states(model, 32, 21)
+    ctx = _context(model, q, np.random.default_rng(4))
+    kin = model.kinematics(q, qd)
+    on = _policies(model, panda_experts(model, {"spheres": {"brake": 2.0, "r_w": 0.3}}))
+    off = _policies(model, panda_experts(model, {"spheres": {"r_w": 0.3}}))
+    b_on = on[1].pullbacks_at(kin, ctx).b[:, 1]
+    b_off = off[1].pullbacks_at(kin, ctx).b[:, 1]
+    assert np.abs(b_on - b_off).max() > 1e-3 * np.abs(b_off).max()
+    _assert_pullbacks_equal(*on, kin, ctx)
 
 
 def test_a_subset_in_another_order_is_served(model, experts):

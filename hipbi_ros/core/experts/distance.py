@@ -7,6 +7,13 @@ App. D, in dimensionless form):
 
     metric  Lambda = weight * barrier(s / r_w) * gate(sdot)
     forcing mu     = gain * exp(-s / length) - damping * min(sdot, 0) / max(s / length, 0.1)
+    braking mu     = max(mu, brake * min(sdot, 0)^2 / (2 s))        (when brake > 0)
+
+``brake`` (dimensionless, default 0: off) asks for at least ``brake`` times the deceleration
+that stops the approach ``sdot`` within the clearance ``s`` (1: stop at contact; 2: within
+half of it). It is the ``sdot^2 / s`` shape of the obstacle geometry in geometric fabrics
+(Ratliff et al. 2020). Without it the forcing term above, tuned for obstacles at rest, asks
+for too little when an obstacle closes in at 0.3 m/s or more (README, "Fast spheres").
 
 ``barrier`` grows like ``r_w / s`` at the surface and vanishes at ``s >= r_w``; ``gate`` is ~1
 while approaching and ``eps`` while moving away, so the expert only acts when moving towards
@@ -29,6 +36,7 @@ import numpy as np
 
 from hipbi_ros.core.experts._shaping import approach_gate, barrier_weight
 from hipbi_ros.core.experts.base import Expert, pullback as dense_pullback
+from hipbi_ros.core.exceptions import ConfigError
 from hipbi_ros.core.types import Context, Kinematics, Pullback, TaskGaussian, TaskMap
 
 
@@ -60,6 +68,7 @@ class DistanceExpert(Expert):
         sigma_v: approach-speed scale of the gate [unit/s]; gate_eps: gate when leaving.
         points: indices of the robot points to protect (None: all).
         max_metric: cap on the metric so penetration stays finite.
+        brake: braking factor on the approach (see the module docstring); 0 = off.
     """
 
     weight: float = 1.0
@@ -71,6 +80,14 @@ class DistanceExpert(Expert):
     gate_eps: float = 1e-3
     points: Optional[list] = None
     max_metric: float = 1e6
+    brake: float = 0.0
+
+    def __post_init__(self):
+        b = self.brake
+        if isinstance(b, bool) or not isinstance(b, (int, float, np.floating, np.integer)) \
+                or not np.isfinite(b) or b < 0:
+            raise ConfigError(f"experts.{self.name}.brake: expected a finite number >= 0, "
+                              f"got {b!r}")
 
     @abstractmethod
     def clearance(self, p: np.ndarray, pv: np.ndarray, radii: np.ndarray, ctx: Context) -> Clearance:
@@ -153,5 +170,8 @@ class DistanceExpert(Expert):
         lam = self.weight * barrier_weight(s, self.r_w) * approach_gate(sd, self.sigma_v, self.gate_eps)
         lam = np.minimum(lam, self.max_metric)
         closeness = np.maximum(s / self.length, 0.1)
-        mu = self.gain * np.exp(-s / self.length) - self.damping * np.minimum(sd, 0.0) / closeness
+        v = np.minimum(sd, 0.0)
+        mu = self.gain * np.exp(-s / self.length) - self.damping * v / closeness
+        if self.brake > 0.0:
+            mu = np.maximum(mu, self.brake * (v * v) / (2.0 * s))
         return TaskGaussian(mu, lam, diagonal=True)

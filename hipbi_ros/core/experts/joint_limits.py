@@ -42,6 +42,7 @@ class JointLimitAvoidance(DistanceExpert):
     name: str = "joint_limits"
 
     def __post_init__(self):
+        super().__post_init__()
         self.q_min = np.asarray(self.q_min, dtype=float)
         self.q_max = np.asarray(self.q_max, dtype=float)
         if self.q_min.shape != self.q_max.shape or self.q_min.ndim != 1:

@@ -51,6 +51,7 @@ class SelfCollisionAvoidance(DistanceExpert):
     name: str = "self_collision"
 
     def __post_init__(self):
+        super().__post_init__()
         pairs = self_collision_pairs() if self.pairs is None else self.pairs
         pairs = np.asarray(pairs, dtype=int)
         if pairs.ndim != 2 or pairs.shape[1] != 2:

@@ -6,7 +6,8 @@ GOAL, SPHERES, BOXES, FLOOR, SELF_COLLISION, JOINT_LIMITS, DAMPING = range(7)
 #: Kernel kind of :class:`~hipbi_ros.core.experts.curl.Curl` (after the Panda's codes).
 CURL = 7
 #: ``fpar`` columns of the distance experts.
-DIST_FIELDS = ("weight", "r_w", "gain", "length", "damping", "sigma_v", "gate_eps", "max_metric")
+DIST_FIELDS = ("weight", "r_w", "gain", "length", "damping", "sigma_v", "gate_eps", "max_metric",
+               "brake")
 #: ``fpar`` columns of the goal attractor.
 GOAL_FIELDS = ("gain", "damping", "softness", "w_far", "w_near", "sigma")
 #: ``fpar`` columns of damping / velocity limits (then 1.0 if ``v_max`` is set, else 0.0).
