@@ -29,7 +29,11 @@
     experts:
       names: [goal, spheres, boxes, floor, self_collision, joint_limits, velocity_limits, damping]
       goal: {gain: 3.0, damping: 4.0, softness: 8.0, w_far: 1.0, w_near: 5.0, sigma: 0.1}
-      spheres: {weight: 2.0, r_w: 0.2, gain: 6.0, length: 0.04, damping: 4.0, sigma_v: 0.05, gate_eps: 0.05}
+      # brake: the spheres' push is at least brake x the deceleration that stops the
+      # approach within the clearance (sdot^2 / 2 s; core/experts/distance.py); 0 = off.
+      # 4: spheres at 0.2-0.4 m/s, seeds 50-149: safety 93 -> 100% (RMPflow), 90 -> 99%
+      # (HiPBI); README "Fast spheres".
+      spheres: {weight: 2.0, r_w: 0.2, gain: 6.0, length: 0.04, damping: 4.0, sigma_v: 0.05, gate_eps: 0.05, brake: 4.0}
       boxes: {weight: 2.0, r_w: 0.15, gain: 6.0, length: 0.04, damping: 4.0, sigma_v: 0.05, gate_eps: 0.05}
       damping: {gain: 2.0, weight: 0.05}
     rmpflow:

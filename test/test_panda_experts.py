@@ -209,3 +209,16 @@ def test_default_panda_episode_cost_scores_the_default_pairs(model):
 
     pairs = PandaEpisodeConfig().cost.pairs
     assert pairs == tuple(map(tuple, model.self_collision_pairs().tolist()))
+
+
+@pytest.mark.parametrize("env", ["panda_static", "panda_dynamic"])
+def test_the_sphere_experts_brake_comes_from_the_scenario_and_a_bad_one_is_named(env):
+    from hipbi_ros.core.exceptions import ConfigError
+    from hipbi_ros.scenario import build, scenario_params
+
+    file_value = build(scenario_params(env)).policy.experts[1].brake
+    assert file_value == scenario_params(env)["experts.spheres.brake"]
+    scen = build(scenario_params(env, {"experts.spheres.brake": 3.0}))
+    assert scen.policy.experts[1].name == "spheres" and scen.policy.experts[1].brake == 3.0
+    with pytest.raises(ConfigError, match=r"experts\.spheres\.brake"):
+        build(scenario_params(env, {"experts.spheres.brake": -1.0}))

@@ -40,7 +40,7 @@ def panda_experts(model, overrides: Optional[dict] = None) -> list:
                                      w_near=5.0, sigma=0.1, point=0)),
         "spheres": (SphereAvoidance, dict(weight=2.0, r_w=0.2, gain=6.0, length=0.04,
                                           damping=4.0, sigma_v=0.05, gate_eps=0.05,
-                                          points=arm)),
+                                          brake=4.0, points=arm)),
         "boxes": (BoxAvoidance, dict(weight=2.0, r_w=0.15, gain=6.0, length=0.04,
                                      damping=4.0, sigma_v=0.05, gate_eps=0.05, points=arm)),
         "floor": (FloorAvoidance, dict(points=arm)),
