@@ -493,9 +493,32 @@ def test_the_brake_asks_at_least_the_deceleration_that_stops_the_approach():
             np.testing.assert_array_equal(mu_on, mu_off)
 
 
+def test_max_damping_caps_the_damping_term_and_nothing_else():
+    # Near the surface the damping term's rate grows to 10 x damping; max_damping bounds it,
+    # so that one control period does not reverse the approach. Far out, leaving, or with
+    # the cap above the rate, mu is unchanged; the repulsion gain term is never capped.
+    base = dict(r_w=60.0, gain=4.0, length=15.0, damping=2.0)
+    off, on = SphereAvoidance(**base), SphereAvoidance(**base, max_damping=0.5)
+    s = np.array([1.0, 5.0, 30.0, 59.0])
+    q = np.stack([20.0 + PM.radius + s, np.zeros_like(s)], -1)
+    kin = PM.kinematics(q, np.zeros_like(q))
+    for v_obst in (-3.0, 3.0):
+        ctx = _circle_ctx((-v_obst, 0.0))
+        tm = on.task_map(kin, ctx)
+        mu_on, mu_off = on.gaussian(tm, ctx).mu[:, 0], off.gaussian(tm, ctx).mu[:, 0]
+        push = 4.0 * np.exp(-s / 15.0)
+        if v_obst < 0:
+            damp_off = mu_off - push
+            np.testing.assert_allclose(mu_on, push + np.minimum(damp_off, 0.5 * 3.0))
+            assert np.any(damp_off > 1.5) and np.any(mu_on < mu_off)
+        else:
+            np.testing.assert_array_equal(mu_on, mu_off)
+
+
+@pytest.mark.parametrize("field", ["brake", "max_damping"])
 @pytest.mark.parametrize("bad", [-1.0, float("nan"), float("inf"), True, "2"])
-def test_a_bad_brake_is_refused_with_its_name(bad):
+def test_a_bad_brake_or_max_damping_is_refused_with_its_name(field, bad):
     from hipbi_ros.core.exceptions import ConfigError
 
-    with pytest.raises(ConfigError, match=r"experts\.spheres\.brake"):
-        SphereAvoidance(brake=bad)
+    with pytest.raises(ConfigError, match=rf"experts\.spheres\.{field}"):
+        SphereAvoidance(**{field: bad})

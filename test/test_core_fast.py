@@ -177,6 +177,8 @@ def test_no_obstacles_no_floor_and_an_all_zero_temperature_row(model, experts):
     {"goal": {"point": 30, "softness": 2.0, "w_near": 20.0, "sigma": 0.3}},
     {"spheres": {"brake": 2.0, "r_w": 0.3}, "boxes": {"brake": 1.0},
      "self_collision": {"brake": 1.5}, "joint_limits": {"brake": 1.0}},
+    {"spheres": {"max_damping": 5.0, "brake": 2.0, "r_w": 0.3}, "boxes": {"max_damping": 2.0},
+     "self_collision": {"max_damping": 3.0}, "floor": {"max_damping": 1.0}},
 ])
 def test_parameter_overrides_and_point_subsets_equal_the_reference(model, overrides):
     exps = panda_experts(model, overrides)
@@ -189,19 +191,20 @@ def test_parameter_overrides_and_point_subsets_equal_the_reference(model, overri
     np.testing.assert_allclose(pf.action(q, qd, ctx, beta), pr.action(q, qd, ctx, beta), **TOL)
 
 
-def test_the_brake_changes_the_compiled_pullbacks_as_it_does_the_reference(model):
+def test_brake_and_max_damping_change_the_compiled_pullbacks_as_the_reference(model):
     # The case above with brake on would pass if the kernels ignored it where it never
     # binds: on these states it changes the reference's pull-backs, and the compiled ones
     # follow.
     q, qd = _states(model, 32, 21)
     ctx = _context(model, q, np.random.default_rng(4))
     kin = model.kinematics(q, qd)
-    on = _policies(model, panda_experts(model, {"spheres": {"brake": 2.0, "r_w": 0.3}}))
     off = _policies(model, panda_experts(model, {"spheres": {"r_w": 0.3}}))
-    b_on = on[1].pullbacks_at(kin, ctx).b[:, 1]
     b_off = off[1].pullbacks_at(kin, ctx).b[:, 1]
-    assert np.abs(b_on - b_off).max() > 1e-3 * np.abs(b_off).max()
-    _assert_pullbacks_equal(*on, kin, ctx)
+    for extra in ({"brake": 2.0}, {"max_damping": 2.0}):
+        on = _policies(model, panda_experts(model, {"spheres": {"r_w": 0.3, **extra}}))
+        b_on = on[1].pullbacks_at(kin, ctx).b[:, 1]
+        assert np.any(np.abs(b_on - b_off) > 1e-3 * np.abs(b_off)), extra
+        _assert_pullbacks_equal(*on, kin, ctx)
 
 
 def test_a_subset_in_another_order_is_served(model, experts):

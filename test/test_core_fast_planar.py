@@ -163,6 +163,8 @@ OVERRIDES = [
     [Curl(sign=-1.0, gain=5.0, softness=0.1, weight=3.0, point=-1, name="c")],
     [SphereAvoidance(points=[0, -1], r_w=100.0, max_metric=50.0, gate_eps=0.2, length=5.0)],
     [SphereAvoidance(r_w=100.0, brake=2.0), BoxAvoidance(r_w=80.0, brake=1.0)],
+    [SphereAvoidance(r_w=100.0, max_damping=0.5), BoxAvoidance(r_w=80.0, max_damping=0.2,
+                                                               brake=1.0)],
     [BoxAvoidance(points=[0], weight=7.0, r_w=80.0, length=30.0, damping=0.5, sigma_v=0.3)],
     [Damping(v_max=np.array([10.0, 6.0]), ratio=0.5)],
     [VelocityLimits(v_max=4.0, ratio=0.3, limit_gain=5.0)],

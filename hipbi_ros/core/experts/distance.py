@@ -7,6 +7,7 @@ App. D, in dimensionless form):
 
     metric  Lambda = weight * barrier(s / r_w) * gate(sdot)
     forcing mu     = gain * exp(-s / length) - damping * min(sdot, 0) / max(s / length, 0.1)
+    capped damping: the damping term at most max_damping * |min(sdot, 0)|  (when max_damping > 0)
     braking mu     = max(mu, brake * min(sdot, 0)^2 / (2 s))        (when brake > 0)
 
 ``brake`` (dimensionless, default 0: off) asks for at least ``brake`` times the deceleration
@@ -14,6 +15,12 @@ that stops the approach ``sdot`` within the clearance ``s`` (1: stop at contact;
 half of it). It is the ``sdot^2 / s`` shape of the obstacle geometry in geometric fabrics
 (Ratliff et al. 2020). Without it the forcing term above, tuned for obstacles at rest, asks
 for too little when an obstacle closes in at 0.3 m/s or more (README, "Fast spheres").
+
+``max_damping`` [1/time unit] (default 0: no cap) bounds the damping term's rate, which grows
+to ``10 damping`` at the surface. A rate beyond about ``1 / h`` for a control period ``h``
+reverses the approach within one period instead of stopping it: between two obstacles the
+point then bounces from one to the other every period (the planar maze at one step per
+period: README, "Maze safety").
 
 ``barrier`` grows like ``r_w / s`` at the surface and vanishes at ``s >= r_w``; ``gate`` is ~1
 while approaching and ``eps`` while moving away, so the expert only acts when moving towards
@@ -69,6 +76,7 @@ class DistanceExpert(Expert):
         points: indices of the robot points to protect (None: all).
         max_metric: cap on the metric so penetration stays finite.
         brake: braking factor on the approach (see the module docstring); 0 = off.
+        max_damping: cap on the damping term's rate [1/time unit]; 0 = no cap.
     """
 
     weight: float = 1.0
@@ -81,13 +89,15 @@ class DistanceExpert(Expert):
     points: Optional[list] = None
     max_metric: float = 1e6
     brake: float = 0.0
+    max_damping: float = 0.0
 
     def __post_init__(self):
-        b = self.brake
-        if isinstance(b, bool) or not isinstance(b, (int, float, np.floating, np.integer)) \
-                or not np.isfinite(b) or b < 0:
-            raise ConfigError(f"experts.{self.name}.brake: expected a finite number >= 0, "
-                              f"got {b!r}")
+        for field in ("brake", "max_damping"):
+            b = getattr(self, field)
+            if isinstance(b, bool) or not isinstance(b, (int, float, np.floating, np.integer)) \
+                    or not np.isfinite(b) or b < 0:
+                raise ConfigError(f"experts.{self.name}.{field}: expected a finite number >= 0, "
+                                  f"got {b!r}")
 
     @abstractmethod
     def clearance(self, p: np.ndarray, pv: np.ndarray, radii: np.ndarray, ctx: Context) -> Clearance:
@@ -171,7 +181,11 @@ class DistanceExpert(Expert):
         lam = np.minimum(lam, self.max_metric)
         closeness = np.maximum(s / self.length, 0.1)
         v = np.minimum(sd, 0.0)
-        mu = self.gain * np.exp(-s / self.length) - self.damping * v / closeness
+        push = self.gain * np.exp(-s / self.length)
+        mu = push - self.damping * v / closeness
+        if self.max_damping > 0.0:
+            cap = -self.max_damping * v
+            mu = np.where(-self.damping * v / closeness > cap, push + cap, mu)
         if self.brake > 0.0:
             mu = np.maximum(mu, self.brake * (v * v) / (2.0 * s))
         return TaskGaussian(mu, lam, diagonal=True)

@@ -82,8 +82,8 @@ def barrier_gaussian(s, sd, jdq, fp):
     Returns:
         (lam, lam * (mu - jdq)): the metric and the row's weight in ``b``.
     """
-    weight, r_w, gain, length, damping, sigma_v, gate_eps, max_metric, brake = (
-        fp[0], fp[1], fp[2], fp[3], fp[4], fp[5], fp[6], fp[7], fp[8])
+    weight, r_w, gain, length, damping, sigma_v, gate_eps, max_metric, brake, max_damping = (
+        fp[0], fp[1], fp[2], fp[3], fp[4], fp[5], fp[6], fp[7], fp[8], fp[9])
     s = nmax(s, 1e-4 * r_w)
     x = s / r_w
     bw = nmax(0.0, 1.0 - x) ** 2 / nmax(x, S_EPS)
@@ -93,7 +93,12 @@ def barrier_gaussian(s, sd, jdq, fp):
                              else math.exp(-(v * v) / (2.0 * sigma_v * sigma_v)))
     lam = nmin(weight * bw * gate, max_metric)
     closeness = nmax(s / length, 0.1)
-    mu = gain * math.exp(-s / length) - damping * v / closeness
+    push = gain * math.exp(-s / length)
+    mu = push - damping * v / closeness
+    if max_damping > 0.0:
+        cap = -max_damping * v
+        if -damping * v / closeness > cap:
+            mu = push + cap
     if brake > 0.0:
         mu = nmax(mu, brake * (v * v) / (2.0 * s))
     return lam, lam * (mu - jdq)
@@ -462,8 +467,8 @@ def zero_beyond_reach(fp):
     """Whether :func:`barrier_gaussian` returns exact zeros (+-0) for every clearance
     ``s >= r_w`` with a finite rate and ``jdq = 0``: finite parameters, ``r_w > 0`` (the
     barrier weight is then +0), ``length > 0`` (a finite ``mu``), ``sigma_v != 0`` (a
-    finite gate), ``max_metric >= 0`` and a finite ``brake``."""
-    for i in range(9):
+    finite gate), ``max_metric >= 0`` and a finite ``brake`` and ``max_damping``."""
+    for i in range(10):
         if not math.isfinite(fp[i]):
             return False
     return fp[1] > 0.0 and fp[3] > 0.0 and fp[5] != 0.0 and fp[7] >= 0.0

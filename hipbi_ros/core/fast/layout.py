@@ -7,7 +7,7 @@ GOAL, SPHERES, BOXES, FLOOR, SELF_COLLISION, JOINT_LIMITS, DAMPING = range(7)
 CURL = 7
 #: ``fpar`` columns of the distance experts.
 DIST_FIELDS = ("weight", "r_w", "gain", "length", "damping", "sigma_v", "gate_eps", "max_metric",
-               "brake")
+               "brake", "max_damping")
 #: ``fpar`` columns of the goal attractor.
 GOAL_FIELDS = ("gain", "damping", "softness", "w_far", "w_near", "sigma")
 #: ``fpar`` columns of damping / velocity limits (then 1.0 if ``v_max`` is set, else 0.0).

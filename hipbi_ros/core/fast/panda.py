@@ -49,7 +49,7 @@ KINDS = {
 }
 #: Samples per compiled step call in the rollouts (their work arrays stay in cache).
 ROLLOUT_BLOCK = 16
-_F = 9  # fpar columns: the longest field list (DIST_FIELDS)
+_F = 10  # fpar columns: the longest field list (DIST_FIELDS)
 
 
 class Unsupported(Exception):
@@ -693,7 +693,7 @@ def _tiny_path() -> PandaFastPath:
     )
     kinds = np.array([kx.GOAL, kx.SPHERES, kx.BOXES, kx.FLOOR, kx.SELF_COLLISION,
                       kx.JOINT_LIMITS, kx.DAMPING], dtype=np.int64)
-    fpar = np.tile([1.0, 0.2, 1.0, 0.05, 1.0, 0.5, 0.01, 1e6, 0.0], (7, 1))
+    fpar = np.tile([1.0, 0.2, 1.0, 0.05, 1.0, 0.5, 0.01, 1e6, 0.0, 0.0], (7, 1))
     vpar = np.stack([np.full((2, 7), -1.0), np.ones((2, 7))], axis=1)
     # Points 0 and 1 for every expert; the self collision's pair (0, 1), one run: (0, 1).
     span = np.array([[0, 1, 1], [0, 2, 2], [0, 2, 2], [0, 2, 2], [0, 2, 4], [0, 0, 0],

@@ -47,7 +47,7 @@ KINDS = {
     Damping: kx.DAMPING,
     VelocityLimits: kx.DAMPING,
 }
-_F = 9  # fpar columns: the longest field list (DIST_FIELDS)
+_F = 10  # fpar columns: the longest field list (DIST_FIELDS)
 _D = 2  # joints = workspace dimension
 
 
