@@ -18,6 +18,8 @@
     experts:
       names: [goal, boxes, damping, curl_ccw, curl_cw]
       goal: {type: goal, gain: 3.0, damping: 0.35, softness: 0.025, w_far: 1.0, w_near: 5.0, sigma: 40.0}
+      # max_damping (cap on the damping term's rate, 0 = none) stays 0 here: 0.5 let HiPBI
+      # at LA 25 touch the box in every episode (README "Maze safety"). brake: 0 = off.
       boxes: {type: boxes, weight: 200.0, r_w: 60.0, gain: 4.0, length: 15.0, damping: 2.0, sigma_v: 2.0, brake: 0.0, max_damping: 0.0}
       damping: {type: damping, gain: 0.05, weight: 0.1}
       curl_ccw: {type: curl, sign: 1.0, gain: 3.0, softness: 0.025, weight: 1.0}

@@ -22,7 +22,11 @@
     experts:
       names: [goal, spheres, damping, curl_ccw, curl_cw]
       goal: {type: goal, gain: 3.0, damping: 0.35, softness: 0.025, w_far: 1.0, w_near: 5.0, sigma: 40.0}
-      spheres: {type: spheres, weight: 200.0, r_w: 60.0, gain: 4.0, length: 15.0, damping: 2.0, sigma_v: 2.0, brake: 0.0, max_damping: 0.0}
+      # max_damping: cap on the damping term's rate [1/step] (core/experts/distance.py);
+      # 0 = none. At one step per period the uncapped rate (up to 10 x damping = 20)
+      # made the particle bounce between two close circles. 0.5: RMPflow safety
+      # 76 -> 87% on held-out seeds 100-199 (README "Maze safety"). brake: 0 = off.
+      spheres: {type: spheres, weight: 200.0, r_w: 60.0, gain: 4.0, length: 15.0, damping: 2.0, sigma_v: 2.0, brake: 0.0, max_damping: 0.5}
       damping: {type: damping, gain: 0.05, weight: 0.1}
       curl_ccw: {type: curl, sign: 1.0, gain: 3.0, softness: 0.025, weight: 1.0}
       curl_cw: {type: curl, sign: -1.0, gain: 3.0, softness: 0.025, weight: 1.0}
