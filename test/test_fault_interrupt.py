@@ -44,6 +44,24 @@ def _running(pid: int) -> bool:
         return False
 
 
+def _cmdline(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().replace(b"\0", b" ").decode(errors="replace").strip()[-120:]
+    except OSError:
+        return "?"
+
+
+def _log_tails(out: str, lines: int = 15) -> str:
+    """The last lines of each node's log (which node hung, and where it was)."""
+    logs = os.path.join(out, "logs")
+    parts = []
+    for name in sorted(os.listdir(logs)) if os.path.isdir(logs) else []:
+        with open(os.path.join(logs, name), errors="replace") as f:
+            parts.append(f"--- {name}\n" + "".join(f.readlines()[-lines:]))
+    return "\n".join(parts)
+
+
 @pytest.mark.parametrize("case", list(CASES))
 def test_interrupted_bringup_leaves_a_whole_bag_and_no_process(tmp_path, case):
     sig, domain = CASES[case]
@@ -60,6 +78,7 @@ def test_interrupted_bringup_leaves_a_whole_bag_and_no_process(tmp_path, case):
         time.sleep(1.5)
         kids = _children(demo.pid)
         assert len(kids) == 4, kids
+        names = {k: _cmdline(k) for k in kids}
         os.killpg(demo.pid, sig)  # the bringup's group only: the nodes have their own
         rc = demo.wait(30)
         t_end = time.monotonic() + 20
@@ -73,7 +92,8 @@ def test_interrupted_bringup_leaves_a_whole_bag_and_no_process(tmp_path, case):
             os.kill(k, signal.SIGKILL)
         probe.close()
     text = demo.stdout.read()
-    assert not left, f"nodes still running: {left}"
+    assert not left, (f"nodes still running 20 s after the bringup's {case}: "
+                      + "; ".join(f"{k} ({names[k]})" for k in left) + "\n" + _log_tails(out))
     assert rc == (-signal.SIGKILL if sig == signal.SIGKILL else 130), (rc, text[-2000:])
     bag = F.check_bag_whole(os.path.join(out, "bag"))
     evs = [e["event"] for e in F.events(bag)]
