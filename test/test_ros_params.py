@@ -57,6 +57,7 @@ def test_live_set_parameters_refuses_bad_values_with_a_reason_and_applies_good_o
             Parameter("controller.command_mode", value="torque"),
             Parameter("rmpflow.weights", value=[1.0, 1.0]),
             Parameter("world.goal_tolerance", value=-1.0),
+            Parameter("experts.spheres.max_damping", value=-1.0),
         ]
         for p in bad:
             (res,) = node.set_parameters([p])
