@@ -192,9 +192,9 @@ def test_parameter_overrides_and_point_subsets_equal_the_reference(model, overri
 
 
 def test_brake_and_max_damping_change_the_compiled_pullbacks_as_the_reference(model):
-    # The case above with brake on would pass if the kernels ignored it where it never
-    # binds: on these states it changes the reference's pull-backs, and the compiled ones
-    # follow.
+    # The cases above with brake or max_damping on would pass if the kernels ignored them
+    # where they never bind: on these states each changes the reference's pull-backs, and
+    # the compiled ones follow.
     q, qd = _states(model, 32, 21)
     ctx = _context(model, q, np.random.default_rng(4))
     kin = model.kinematics(q, qd)

@@ -43,7 +43,7 @@ import numpy as np
 
 from hipbi_ros.core.experts._shaping import approach_gate, barrier_weight
 from hipbi_ros.core.experts.base import Expert, pullback as dense_pullback
-from hipbi_ros.core.exceptions import ConfigError
+from hipbi_ros.core.exceptions import ConfigError, check_range
 from hipbi_ros.core.types import Context, Kinematics, Pullback, TaskGaussian, TaskMap
 
 
@@ -93,11 +93,10 @@ class DistanceExpert(Expert):
 
     def __post_init__(self):
         for field in ("brake", "max_damping"):
-            b = getattr(self, field)
-            if isinstance(b, bool) or not isinstance(b, (int, float, np.floating, np.integer)) \
-                    or not np.isfinite(b) or b < 0:
-                raise ConfigError(f"experts.{self.name}.{field}: expected a finite number >= 0, "
-                                  f"got {b!r}")
+            name, v = f"experts.{self.name}.{field}", getattr(self, field)
+            if isinstance(v, (bool, str)):  # float() would take True and "2"
+                raise ConfigError(f"{name}: expected a number, got {v!r}")
+            check_range(name, v, 0.0)
 
     @abstractmethod
     def clearance(self, p: np.ndarray, pv: np.ndarray, radii: np.ndarray, ctx: Context) -> Clearance:
@@ -182,10 +181,11 @@ class DistanceExpert(Expert):
         closeness = np.maximum(s / self.length, 0.1)
         v = np.minimum(sd, 0.0)
         push = self.gain * np.exp(-s / self.length)
-        mu = push - self.damping * v / closeness
+        damp = self.damping * v / closeness
+        mu = push - damp
         if self.max_damping > 0.0:
             cap = -self.max_damping * v
-            mu = np.where(-self.damping * v / closeness > cap, push + cap, mu)
+            mu = np.where(-damp > cap, push + cap, mu)
         if self.brake > 0.0:
             mu = np.maximum(mu, self.brake * (v * v) / (2.0 * s))
         return TaskGaussian(mu, lam, diagonal=True)

@@ -94,10 +94,11 @@ def barrier_gaussian(s, sd, jdq, fp):
     lam = nmin(weight * bw * gate, max_metric)
     closeness = nmax(s / length, 0.1)
     push = gain * math.exp(-s / length)
-    mu = push - damping * v / closeness
+    damp = damping * v / closeness
+    mu = push - damp
     if max_damping > 0.0:
         cap = -max_damping * v
-        if -damping * v / closeness > cap:
+        if -damp > cap:
             mu = push + cap
     if brake > 0.0:
         mu = nmax(mu, brake * (v * v) / (2.0 * s))
