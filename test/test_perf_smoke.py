@@ -69,7 +69,7 @@ def test_quick_ros_run_measures_latency_loop_rate_and_node_memory(tmp_path):
         loop = ros["controller_loop"]
         assert _is_number(loop["rate_hz"]) and {"median", "p99", "max"} <= set(loop["jitter_ms"])
         gap = loop["arrival_gap_ms"]  # the longest hold of delivery, and when
-        assert gap["max"] >= loop["period_ms"]["median"] and 0 <= gap["at_s"] <= ros["duration_s"]
+        assert gap["max"] >= loop["period_ms"]["median"] and 0 <= gap["at_s"] <= ros["recorded_s"]
         assert all(_is_number(v) for v in ros["peak_rss_mb"].values())
         assert r["peak_memory_mb"][f"nodes_{name}"] == ros["peak_rss_mb"]
         diag = ros["controller_diagnostics"]  # its NORMAL ticks went through the fused call

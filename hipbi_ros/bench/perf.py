@@ -654,18 +654,20 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
         # controller started (README "Speed"); never with 5 s (6 runs).
         while time.monotonic() - t_settle < settle:
             executor.spin_once(timeout_sec=0.05)
-        references.clear()
-        first_seq = seq_shared.value
         # No garbage collection pause while recording (this process holds the tick
         # section's states, and the message lists grow).
         gc.freeze()
         gc.disable()
         cpu0 = {name: _cpu_seconds(p.pid) for name, p in procs.items()}
+        references.clear()
+        first_seq = seq_shared.value
         recording.set()
         t0 = time.monotonic()
+        t0_ns = time.perf_counter_ns()  # the clock the reference arrivals are stamped on
         while time.monotonic() - t0 < duration:
             executor.spin_once(timeout_sec=0.05)
         recording.clear()
+        t1_ns = time.perf_counter_ns()
         n_refs = len(references)  # the loop's numbers end here (not in the teardown)
         last_seq = seq_shared.value
         t_rec = time.monotonic() - t0
@@ -722,9 +724,13 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
     if "controller" in cpu:
         out["controller_cpu_ms_per_state"] = round(1e3 * cpu["controller"] / published, 4)
     # Controller loop: the reference's stamp is the tick time on the controller's clock.
+    # Only the references that arrived inside the recording window (the waitset thread may
+    # hand over one stamped just before it opened, and the last spin overruns `duration`).
+    window = [(t, d) for t, d in references[:n_refs] if t0_ns <= t <= t1_ns]
+    out["recorded_s"] = round((t1_ns - t0_ns) / 1e9, 3)
     stamps = np.array([conv.stamp_ns(deserialize_message(d, JointTrajectory).header.stamp)
-                       for _, d in references[:n_refs]], dtype=np.int64)
-    arrivals = np.array([t for t, _ in references[:n_refs]], dtype=np.int64)
+                       for _, d in window], dtype=np.int64)
+    arrivals = np.array([t for t, _ in window], dtype=np.int64)
     if stamps.size > 10:
         per = np.diff(stamps) / 1e6
         arr = np.diff(arrivals) / 1e6
@@ -739,10 +745,11 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
             "arrival_jitter_ms": {
                 "p99": round(float(np.percentile(np.abs(arr - 1e3 / rate), 99)), 4)},
             # The longest wait between two references at the monitor (a hold of delivery,
-            # where the tick stamps have none) and when it began, after the first reference.
+            # where the tick stamps have none) and when it began, counted from the opening
+            # of the recording window (so at most recorded_s).
             "arrival_gap_ms": {"max": round(float(np.max(arr)), 3),
                                "at_s": round(float((arrivals[int(np.argmax(arr))]
-                                                    - arrivals[0]) / 1e9), 3)},
+                                                    - t0_ns) / 1e9), 3)},
             "ticks": int(stamps.size),
             # How the periods spread, in periods of the target rate: where the ticks go.
             "periods_histogram": period_histogram(per * rate / 1e3),
