@@ -113,3 +113,48 @@ def test_interrupted_bringup_leaves_a_whole_bag_and_no_process(tmp_path, case):
         assert np.all(np.abs(a) <= 6.0 * 12.5**2 + 1e-6), "braked within the limits"
         print(f"\n{case}: last commands {np.round(np.abs(np.array(cmds[-6:])).max(axis=1), 2)}"
               f", bag {sum(bag['counts'].values())} messages, whole")
+
+
+# The last resort behind every node's stop (lifecycle.arm_stop_deadline): a process stuck in
+# its teardown ends after the deadline, with every thread's stack in its log.
+STUCK = """
+import os, signal, sys, time
+from hipbi_ros.nodes import lifecycle
+lifecycle.STOP_DEADLINE_S = 1.0
+def stuck_in_teardown():
+    time.sleep(60)
+if sys.argv[1] == "signal":  # a node with its own stop handler (controller, recorder)
+    lifecycle.install_stop_handlers(lambda: print("on_stop ran", flush=True))
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(0.01)  # the handler runs here
+else:  # a node stopped by rclpy's handler (planner, bridge): the context shuts down
+    import rclpy
+    rclpy.init()
+    lifecycle.watch_for_shutdown(period=0.02)
+    rclpy.shutdown()
+stuck_in_teardown()
+"""
+
+
+@pytest.mark.parametrize("how", ["signal", "shutdown"])
+def test_a_stop_stuck_in_teardown_ends_after_the_deadline_naming_where(how):
+    t0 = time.monotonic()
+    p = subprocess.run([F.PY, "-c", STUCK, how], env=F.ros_env(39), cwd=F.ROOT,
+                       capture_output=True, text=True, timeout=30)
+    took = time.monotonic() - t0
+    assert p.returncode == 1, (p.returncode, p.stdout, p.stderr[-2000:])
+    assert "Timeout (0:00:01)!" in p.stderr and "stuck_in_teardown" in p.stderr, p.stderr
+    assert took < 25, took  # 1 s deadline (plus the interpreter's and rclpy's start)
+    if how == "signal":
+        assert "on_stop ran" in p.stdout, p.stdout
+
+
+def test_the_stop_deadline_is_armed_once_and_leaves_a_quick_stop_alone():
+    script = ("from hipbi_ros.nodes import lifecycle\n"
+              "lifecycle.arm_stop_deadline(2.0)\n"
+              "lifecycle.arm_stop_deadline(0.1)  # kept: the first deadline\n"
+              "import time; time.sleep(0.5); print('exited normally')\n")
+    p = subprocess.run([F.PY, "-c", script], cwd=F.ROOT, capture_output=True, text=True,
+                       timeout=30, env=F.ros_env(39))
+    assert p.returncode == 0 and "exited normally" in p.stdout, (p.stdout, p.stderr)
+    assert "Timeout" not in p.stderr, p.stderr

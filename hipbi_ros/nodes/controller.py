@@ -59,6 +59,7 @@ from hipbi_ros.nodes import qos, topics
 from hipbi_ros.nodes.inputs import WorldInputs, workspace_dim
 from hipbi_ros.nodes.lifecycle import (
     InputNode,
+    arm_stop_deadline,
     create_or_exit,
     init_or_exit,
     install_stop_handlers,
@@ -394,6 +395,7 @@ def main(args=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        arm_stop_deadline()  # also when the loop ended by an exception
         if not node.stopped.is_set():
             node.finish_stop()
         time.sleep(0.05)  # let DDS hand the final command to the transport

@@ -6,15 +6,18 @@
   instead of a traceback.
 - Stop: SIGINT and SIGTERM end every node cleanly (exit code 0): rclpy's own handler for the
   planner and the bridge, the node's own for the controller (brakes to rest first) and the
-  recorder (drains and closes the bag first); see :func:`install_stop_handlers`.
+  recorder (drains and closes the bag first); see :func:`install_stop_handlers`. A stop
+  that hangs ends the process after :data:`STOP_DEADLINE_S` with every thread's stack in its
+  log (:func:`arm_stop_deadline`).
 """
 
 from __future__ import annotations
 
+import faulthandler
 import re
 import signal
 import time
-from typing import Callable
+from typing import Callable, Optional
 
 import rclpy
 
@@ -166,11 +169,52 @@ def pin_process(node, name: str) -> None:
     node.get_logger().info(f"{name}: pinned to CPUs {sorted(cpus)}")
 
 
+STOP_DEADLINE_S = 15.0
+_deadline_armed = False
+
+
+def arm_stop_deadline(seconds: Optional[float] = None) -> None:
+    """The last resort of a stop: if this process still runs ``seconds`` after its stop
+    began, every thread's stack goes to stderr (the node's log) and it exits with code 1.
+
+    So a node stuck in its teardown never outlives its bringup (nor keeps a robot's command
+    topic alive), and its log says where it was stuck. The normal stops end well inside it:
+    the controller brakes for at most ``controller.stop_timeout`` (<= 10 s) + 1 s, the
+    recorder drains for at most 10 s. Armed once: a later call keeps the first deadline.
+    ``seconds``: None is :data:`STOP_DEADLINE_S`.
+    """
+    global _deadline_armed
+    if _deadline_armed:
+        return
+    _deadline_armed = True
+    faulthandler.dump_traceback_later(STOP_DEADLINE_S if seconds is None else seconds,
+                                      exit=True)
+
+
 def install_stop_handlers(on_stop: Callable[[], None]) -> None:
     """SIGINT and SIGTERM call ``on_stop()`` (for nodes started with
-    ``SignalHandlerOptions.NO``, which stop in their own way before shutting rclpy down)."""
+    ``SignalHandlerOptions.NO``, which stop in their own way before shutting rclpy down),
+    with the stop deadline armed (:func:`arm_stop_deadline`)."""
+    def handler(*_):
+        arm_stop_deadline()
+        on_stop()
+
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: on_stop())
+        signal.signal(sig, handler)
+
+
+def watch_for_shutdown(period: float = 0.2) -> None:
+    """Arm the stop deadline once the ROS context is shut down (a thread polling
+    ``rclpy.ok()``): for nodes stopped by rclpy's own SIGINT / SIGTERM handler, whose stop
+    runs no Python handler of ours."""
+    import threading
+
+    def watch():
+        while rclpy.ok():
+            time.sleep(period)
+        arm_stop_deadline()
+
+    threading.Thread(target=watch, name="stop_deadline", daemon=True).start()
 
 
 def shutting_down(timeout: float = 0.5) -> bool:
@@ -501,6 +545,7 @@ def spin_node(name: str, factory: Callable, args=None) -> None:
 
     init_or_exit(name, args)
     node = create_or_exit(name, factory)
+    watch_for_shutdown()
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -509,6 +554,7 @@ def spin_node(name: str, factory: Callable, args=None) -> None:
         if not shutting_down():  # rclpy's take_message can fail mid-SIGINT: a clean stop
             raise
     finally:
+        arm_stop_deadline()  # also when spin ended by an exception
         node.destroy_node()
         rclpy.try_shutdown()
 

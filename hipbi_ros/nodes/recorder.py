@@ -29,7 +29,12 @@ from rosbags.typesys import Stores, get_typestore
 
 from hipbi_ros.core.exceptions import ConfigError
 from hipbi_ros.nodes.conversions import message_class
-from hipbi_ros.nodes.lifecycle import create_or_exit, init_or_exit, install_stop_handlers
+from hipbi_ros.nodes.lifecycle import (
+    arm_stop_deadline,
+    create_or_exit,
+    init_or_exit,
+    install_stop_handlers,
+)
 
 EXCLUDE = ["/parameter_events", "/rosout"]
 
@@ -185,6 +190,7 @@ def main(args=None):
         if not stop.is_set():  # rclpy's take_message can fail mid-signal: a clean stop
             raise
     finally:
+        arm_stop_deadline()  # also when the loop ended by an exception
         node.destroy_node()
         rclpy.try_shutdown()
 
