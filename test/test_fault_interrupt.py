@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import time
+import warnings
 
 import numpy as np
 import pytest
@@ -94,6 +95,13 @@ def test_interrupted_bringup_leaves_a_whole_bag_and_no_process(tmp_path, case):
     text = demo.stdout.read()
     assert not left, (f"nodes still running 20 s after the bringup's {case}: "
                       + "; ".join(f"{k} ({names[k]})" for k in left) + "\n" + _log_tails(out))
+    # A node that needed its stop deadline (lifecycle.arm_stop_deadline) did stop, but hung
+    # first: say so, with where it hung, in the run's warnings summary.
+    for name in sorted(os.listdir(os.path.join(out, "logs"))):
+        log = open(os.path.join(out, "logs", name), errors="replace").read()
+        if "Timeout (" in log and "most recent call first" in log:
+            warnings.warn(f"{case}: {name} hung in its stop and was ended by the stop deadline:"
+                          f"\n{log[log.index('Timeout ('):][:3000]}")
     assert rc == (-signal.SIGKILL if sig == signal.SIGKILL else 130), (rc, text[-2000:])
     bag = F.check_bag_whole(os.path.join(out, "bag"))
     evs = [e["event"] for e in F.events(bag)]
