@@ -33,6 +33,8 @@ import sys
 import time
 from typing import Optional
 
+from hipbi_ros.core.exceptions import HipbiError
+
 # Start order: the recorder first; the planner and the controller; the bridge (whose episode
 # starts with the first plan and reference) only once the recorder has joined their topics, so
 # that the bag holds the whole episode even when discovery is slow under load.
@@ -91,24 +93,44 @@ def _command_topic(params_file: str, overrides: Optional[list]) -> str:
     return str(scen.load_params(params_file).get(name, NODE_PARAMETERS[name].default))
 
 
+class StartError(RuntimeError):
+    """A node exited, or did not get ready, before the episode began (most often: it refused
+    a parameter; the message carries its one-line reason)."""
+
+
+def _exit_reason(log_dir: str, name: str) -> str:
+    """Why node ``name`` exited: its refusal line, else its log's last line."""
+    try:
+        with open(os.path.join(log_dir, f"{name}.log"), errors="replace") as f:
+            lines = [ln.strip() for ln in f if ln.strip()]
+    except OSError:
+        return "no log"
+    refusals = [ln for ln in lines if "refusing to start:" in ln]
+    return (refusals or lines or ["empty log"])[-1]
+
+
 def _wait_log(path: str, texts: list, procs: dict, timeout: float = 40.0) -> None:
     """Wait until every one of ``texts`` is in the log file ``path``.
 
     Raises:
-        RuntimeError: a process exited, or the texts did not appear within ``timeout`` [s].
+        StartError: a process exited (naming it, its exit code and its reason), or the texts
+            did not appear within ``timeout`` [s].
     """
+    log_dir = os.path.dirname(path)
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
         with open(path, errors="replace") as f:
             log = f.read()
         if all(t in log for t in texts):
             return
-        dead = [n for n, p in procs.items() if p.poll() is not None]
+        dead = {n: p.poll() for n, p in procs.items() if p.poll() is not None}
         if dead:
-            raise RuntimeError(f"exited early: {dead} (see {os.path.dirname(path)})")
+            raise StartError("; ".join(
+                f"{n} exited with code {c} before the episode began: {_exit_reason(log_dir, n)}"
+                for n, c in dead.items()) + f" (logs in {log_dir})")
         time.sleep(0.05)
     missing = [t for t in texts if t not in log]
-    raise RuntimeError(f"{path}: no {missing} within {timeout:g} s")
+    raise StartError(f"{path}: no {missing} within {timeout:g} s")
 
 
 class _Interrupted(KeyboardInterrupt):
@@ -333,6 +355,9 @@ def main(argv=None):
         print(f"interrupted ({e or 'SIGINT'}): every node stopped; the bag "
               f"{os.path.join(args.out, 'bag')} is closed and readable", flush=True)
         return 130
+    except (StartError, FileExistsError, HipbiError) as e:  # one line, no traceback
+        print(f"hipbi-demo: {e}", flush=True)
+        return 2
     print(json.dumps({k: s[k] for k in ("scenario", "seed", "success", "safe", "collisions",
                                         "l2d", "time_steps", "rates_hz", "latency_ms")},
                      indent=2))

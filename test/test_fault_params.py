@@ -80,3 +80,25 @@ def test_live_changes_of_the_fail_safe_parameters_are_checked_and_applied():
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def test_the_bringup_refuses_a_bad_parameter_with_one_line_naming_it(tmp_path):
+    out = tmp_path / "run"
+    p = subprocess.run([F.PY, "-m", "hipbi_ros.demo", "--scenario", "box", "--out", str(out),
+                        "-p", "hipbi.population:=32"], env=F.ros_env(DOMAIN), cwd=F.ROOT,
+                       capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in (p.stdout + p.stderr).splitlines()
+             if ln.strip() and "pybullet build time" not in ln]
+    assert p.returncode == 2, (p.returncode, p.stdout, p.stderr)
+    assert len(lines) == 1 and "Traceback" not in p.stderr, lines
+    assert lines[0].startswith("hipbi-demo: ") and "exited with code 2" in lines[0], lines[0]
+    assert "hipbi.population: unknown parameter" in lines[0], lines[0]
+    assert "did you mean hipbi.icem.population" in lines[0], lines[0]
+    # An out folder that already holds a bag: refused the same way, before any node starts.
+    (tmp_path / "old" / "bag").mkdir(parents=True)
+    p = subprocess.run([F.PY, "-m", "hipbi_ros.demo", "--scenario", "box", "--out",
+                        str(tmp_path / "old")],
+                       env=F.ros_env(DOMAIN), cwd=F.ROOT, capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 2 and p.stdout.startswith("hipbi-demo: out: "), (p.stdout, p.stderr)
+    assert "exists; choose a new --out" in p.stdout and "Traceback" not in p.stderr
