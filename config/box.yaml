@@ -31,6 +31,12 @@
       terminal_weight: 0.01   # per px of final goal distance
       collision_weight: 1000.0  # per fraction of the horizon in collision
       margin: 10.0            # clearance below which a planned step counts as collision [px]
+      margin_growth: 1.0      # the moving box's uncertainty band beyond margin grows by
+                              # this times the distance it moves along the forecast
+      margin_growth_cap: 10.0 # widest band [px]: the constant-velocity forecast misses
+                              # the box reversing at the end of its travel (live stack,
+                              # box seed 0: 4 of 57 runs collided without it, 0 of 56
+                              # with it; README "Known gaps")
       lambda_pi: 0.0          # paper: 0
     hipbi:
       horizon: 75
