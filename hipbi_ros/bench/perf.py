@@ -662,15 +662,14 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
         references.clear()
         first_seq = seq_shared.value
         recording.set()
-        t0 = time.monotonic()
         t0_ns = time.perf_counter_ns()  # the clock the reference arrivals are stamped on
-        while time.monotonic() - t0 < duration:
+        while time.perf_counter_ns() - t0_ns < duration * 1e9:
             executor.spin_once(timeout_sec=0.05)
         recording.clear()
         t1_ns = time.perf_counter_ns()
         n_refs = len(references)  # the loop's numbers end here (not in the teardown)
         last_seq = seq_shared.value
-        t_rec = time.monotonic() - t0
+        t_rec = (t1_ns - t0_ns) / 1e9
         cpu = {}
         for name, p in procs.items():
             mem[name] = _vm_hwm_mb(p.pid)
@@ -727,7 +726,7 @@ def ros_measure(duration: float, domain_id: int, log_dir: str, scenario: str = "
     # Only the references that arrived inside the recording window (the waitset thread may
     # hand over one stamped just before it opened, and the last spin overruns `duration`).
     window = [(t, d) for t, d in references[:n_refs] if t0_ns <= t <= t1_ns]
-    out["recorded_s"] = round((t1_ns - t0_ns) / 1e9, 3)
+    out["recorded_s"] = round(t_rec, 3)
     stamps = np.array([conv.stamp_ns(deserialize_message(d, JointTrajectory).header.stamp)
                        for _, d in window], dtype=np.int64)
     arrivals = np.array([t for t, _ in window], dtype=np.int64)
