@@ -35,7 +35,7 @@
                               # this times the distance it moves along the forecast
       margin_growth_cap: 10.0 # widest band [px]: the constant-velocity forecast misses
                               # the box reversing at the end of its travel (live stack,
-                              # box seed 0: 4 of 57 runs collided without it, 0 of 56
+                              # box seed 0: 4 of 60 runs collided without it, 0 of 60
                               # with it; README "Known gaps")
       lambda_pi: 0.0          # paper: 0
     hipbi:

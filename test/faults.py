@@ -40,7 +40,7 @@ NODES = {
 # planner keeps its scenario file's population (64 in the planar worlds): with 32 the box
 # world at these rates collided in 4 of 26 seeded runs without any fault, with 64 in 1 of 25,
 # each right after the box reversed at the end of its travel (README "Known gaps"); that was
-# before the box's cost had the uncertainty band: with it, 0 of 56 runs at population 32.
+# before the box's cost had the uncertainty band: with it, 0 of 60 runs at population 32.
 RATES = ["controller.rate:=250.0", "planner.rate:=2.0", "sim.rate:=12.5",
          "diagnostics.period:=0.1"]
 FUZZ_MARK = "fuzz"  # header.frame_id of every fuzzed message (to tell them apart in the bag)
