@@ -14,6 +14,8 @@ GOAL_FIELDS = ("gain", "damping", "softness", "w_far", "w_near", "sigma")
 DAMP_FIELDS = ("gain", "weight", "ratio", "limit_gain", "limit_weight")
 #: ``fpar`` columns of the curl expert.
 CURL_FIELDS = ("sign", "gain", "softness", "weight")
+#: Width of ``fpar``: the longest field list (damping / velocity limits add one flag column).
+FPAR_COLUMNS = max(len(DIST_FIELDS), len(GOAL_FIELDS), len(DAMP_FIELDS) + 1, len(CURL_FIELDS))
 #: Joints of the Panda: a compile-time constant, so that the 7 x 7 loops unroll.
 NQ = 7
 #: Joints (and workspace dimension) of the point mass: compile-time, so the loops unroll.

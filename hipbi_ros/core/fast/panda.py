@@ -49,7 +49,7 @@ KINDS = {
 }
 #: Samples per compiled step call in the rollouts (their work arrays stay in cache).
 ROLLOUT_BLOCK = 16
-_F = 10  # fpar columns: the longest field list (DIST_FIELDS)
+_F = kx.FPAR_COLUMNS
 
 
 class Unsupported(Exception):

@@ -47,7 +47,7 @@ KINDS = {
     Damping: kx.DAMPING,
     VelocityLimits: kx.DAMPING,
 }
-_F = 10  # fpar columns: the longest field list (DIST_FIELDS)
+_F = kx.FPAR_COLUMNS
 _D = 2  # joints = workspace dimension
 
 
